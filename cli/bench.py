@@ -13,7 +13,8 @@ from cli.bench_eval import eval_command, serve_policy_command
 from cli.common import guarded, progress_bar
 from cli.options import Opt, Values, from_dataclasses
 from oe_bench.build_config import IMAGE_CODECS, BuildConfig
-from oe_bench.suite import TYPES
+from oe_bench.suite import SUBSETS
+from oe_data.errors import ConfigError
 
 app = typer.Typer(
     help="OE-CALVIN: CALVIN's evaluation chains with open-ended multimodal instructions (base and hard suites).",
@@ -24,14 +25,14 @@ app = typer.Typer(
 out_console = Console()
 
 
-def _types(text: str) -> tuple[str, ...]:
+def _subsets(text: str) -> tuple[str, ...]:
     return tuple(t.strip() for t in text.split(",") if t.strip())
 
 
 # How the BuildConfig fields differ on the command line from their names, types and defaults.
 BUILD_OPTIONS = {
-    "types": Opt(type=str, parse=lambda text, _: _types(text), show=",".join,
-                 note="Comma-separated, from: " + ", ".join(TYPES) + "."),
+    "subsets": Opt(type=str, parse=lambda text, _: _subsets(text), show=",".join,
+                   note="Comma-separated, from: " + ", ".join(SUBSETS) + "."),
     "object_images": Opt(type=Optional[Path]),
     "image_codec": Opt(note="One of: " + ", ".join(IMAGE_CODECS) + "."),
 }
@@ -41,8 +42,9 @@ BUILD_OPTIONS = {
 @from_dataclasses(BuildConfig, options=BUILD_OPTIONS)
 def build(
     src: Path = typer.Argument(..., help="CALVIN dataset root holding validation/ (scene D) and, for hard, training/."),
-    out: Path = typer.Option(..., "--out", "-o", help="Suite folder to write (manifest.json + sequences/<type>.arrow)."),
+    out: Path = typer.Option(..., "--out", "-o", help="Suite folder to write (manifest.json + sequences/<subset>.arrow)."),
     values: Values = None,
+    types: Optional[str] = typer.Option(None, "--types", hidden=True, help="Deprecated name of --subsets."),
     workers: int = typer.Option(1, help="Processes rendering rows (the output does not depend on it)."),
     overwrite: bool = typer.Option(False, help="Replace a suite already in OUT."),
     debug: bool = typer.Option(False, help="Show tracebacks."),
@@ -51,7 +53,12 @@ def build(
     from oe_bench.build import build_suite
 
     def go():
-        config = values.build(BuildConfig)
+        extra = {}
+        if types is not None:  # the deprecated name, kept for old scripts
+            if values.raw.get("subsets") is not None:
+                raise ConfigError("give --subsets only (--types is its deprecated name)")
+            extra["subsets"] = _subsets(types)
+        config = values.build(BuildConfig, **extra)
         with progress_bar("sequences") as update:
             return build_suite(src, out, config, update, overwrite=overwrite, workers=workers)
 
@@ -72,22 +79,22 @@ def build(
 @app.command()
 def info(suite: Path = typer.Argument(..., help="A suite folder."),
          debug: bool = typer.Option(False, help="Show tracebacks.")) -> None:
-    """Sequences per type and subtasks per task, against CALVIN's task frequencies."""
+    """Sequences per subset and subtasks per task, against CALVIN's task frequencies."""
     from oe_bench.suite import open_suite, suite_info
 
     d = guarded(lambda: suite_info(open_suite(suite)), debug)
     table = Table(title=f"{d['level']} suite ({d['path']})")
     table.add_column("task")
-    for t in d["types"]:
+    for t in d["subsets"]:
         table.add_column(t, justify="right")
     table.add_column("share", justify="right")
     table.add_column("CALVIN", justify="right")
-    first = d["types"][0]
+    first = d["subsets"][0]
     for task, row in d["tasks"].items():
-        table.add_row(task, *[str(row[t]) for t in d["types"]], f"{100 * row[first] / max(d['subtasks'][first], 1):.1f}%",
+        table.add_row(task, *[str(row[t]) for t in d["subsets"]], f"{100 * row[first] / max(d['subtasks'][first], 1):.1f}%",
                       f"{100 * d['calvin_share'][task]:.1f}%")
-    table.add_row("[bold]subtasks", *[f"[bold]{d['subtasks'][t]}" for t in d["types"]], "", "")
-    table.add_row("[bold]sequences", *[f"[bold]{d['sequences'][t]}" for t in d["types"]], "", "")
+    table.add_row("[bold]subtasks", *[f"[bold]{d['subtasks'][t]}" for t in d["subsets"]], "", "")
+    table.add_row("[bold]sequences", *[f"[bold]{d['sequences'][t]}" for t in d["subsets"]], "", "")
     out_console.print(table)
     for t, kinds in d["fallbacks"].items():
         out_console.print(f"{t} fallbacks: " + ", ".join(f"{k} {n}" for k, n in sorted(kinds.items())))
@@ -101,17 +108,19 @@ def info(suite: Path = typer.Argument(..., help="A suite folder."),
 def show(suite: Path = typer.Argument(..., help="A suite folder."),
          sequence: int = typer.Option(..., "--sequence", "-n", help="Sequence id (its index in CALVIN's 1000)."),
          out: Path = typer.Option(..., "--out", "-o", help="PNG file to write."),
-         types: Optional[str] = typer.Option(None, help="Comma-separated types to show (default: all)."),
+         subsets: Optional[str] = typer.Option(None, "--subsets", help="Comma-separated subsets to show (default: all)."),
+         types: Optional[str] = typer.Option(None, "--types", hidden=True, help="Deprecated name of --subsets."),
          compare: Optional[Path] = typer.Option(None, help="A second suite (e.g. hard): draw both suites' VGR goals "
                                                            "of the sequence side by side, with scene and camera."),
          debug: bool = typer.Option(False, help="Show tracebacks.")) -> None:
-    """Draw one sequence's five instructions in every type, as a person reads them."""
+    """Draw one sequence's five instructions in every subset, as a person reads them."""
     from oe_bench.show import show as draw
     from oe_bench.suite import open_suite
 
     def go():
         other = open_suite(compare) if compare is not None else None
-        return draw(open_suite(suite), sequence, out, list(_types(types)) if types else None, other)
+        wanted = subsets or types
+        return draw(open_suite(suite), sequence, out, list(_subsets(wanted)) if wanted else None, other)
 
     path = guarded(go, debug)
     typer.echo(f"wrote {path}")

@@ -18,7 +18,7 @@ from cli.options import Opt, Values, from_dataclasses
 from oe_bench.evaluate.runner import EvalConfig, RunOptions
 
 
-def _types(text: Optional[str]) -> Optional[tuple[str, ...]]:
+def _subsets(text: Optional[str]) -> Optional[tuple[str, ...]]:
     if not text:
         return None
     return tuple(t.strip() for t in text.split(",") if t.strip())
@@ -29,7 +29,7 @@ def _lh(rates) -> str:
 
 
 class _Bars:
-    """One bar per instruction type, its label showing the running LH-1..LH-5 (%)."""
+    """One bar per subset, its label showing the running LH-1..LH-5 (%)."""
 
     def __init__(self):
         self.bar = Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
@@ -53,8 +53,8 @@ class _Bars:
             self.bar.stop()
 
     @staticmethod
-    def _label(type_: str, lh) -> str:
-        return f"{type_:<5} LH-1..5 % {_lh(lh)}"
+    def _label(subset: str, lh) -> str:
+        return f"{subset:<5} LH-1..5 % {_lh(lh)}"
 
 
 # How the EvalConfig and RunOptions fields differ on the command line from their names, types and defaults.
@@ -62,7 +62,8 @@ EVAL_OPTIONS = {
     "suite": Opt(argument=True, type=Path),
     "policy": Opt(flags=("--policy",)),
     "out": Opt(flags=("--out", "-o"), type=Path),
-    "types": Opt(type=Optional[str], parse=lambda text, _: _types(text)),
+    # EvalConfig.types: the subsets to evaluate (--types is its deprecated name, hidden).
+    "types": Opt(flags=("--subsets",), type=Optional[str], parse=lambda text, _: _subsets(text)),
     "render_every_step": Opt(flags=("--render-every-step",)),
     "dataset": Opt(type=Optional[Path]),
     "serve_policy": Opt(flags=("--serve-policy/--no-serve-policy",)),
@@ -71,12 +72,16 @@ EVAL_OPTIONS = {
 
 
 @from_dataclasses(EvalConfig, RunOptions, options=EVAL_OPTIONS)
-def eval_command(values: Values = None, debug: bool = typer.Option(False, help="Show tracebacks.")) -> None:
+def eval_command(values: Values = None,
+                 deprecated_types: Optional[str] = typer.Option(None, "--types", hidden=True,
+                                                                help="Deprecated name of --subsets."),
+                 debug: bool = typer.Option(False, help="Show tracebacks.")) -> None:
     """Roll POLICY out on SUITE with CALVIN's protocol and write the LH-1..LH-5 / Avg. Len report."""
     from oe_bench.evaluate.runner import evaluate
 
     def go():
-        config = values.build(EvalConfig, run=values.build(RunOptions))
+        extra = {"types": _subsets(deprecated_types)} if deprecated_types is not None else {}  # the deprecated name
+        config = values.build(EvalConfig, run=values.build(RunOptions), **extra)
         bars = _Bars()
         try:
             return evaluate(config, bars)

@@ -1,11 +1,12 @@
-"""Images a suite shows: VOS object pools (frame crops or a user folder) and the hard level's image transforms."""
+"""Images a suite shows: VOS object images for the one ObjectPool (frame crops or a user folder) and the hard
+level's image transforms."""
 
 from __future__ import annotations
 
 import hashlib
 from collections import Counter
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import cv2
@@ -16,7 +17,8 @@ from oe_data.config import ConvertConfig
 from oe_data.errors import ConfigError
 from oe_data.objects import filters
 from oe_data.objects.bank import build_crops
-from oe_data.objects.filters import BankConfig
+from oe_data.objects.filters import PoolConfig
+from oe_data.objects.pool import ObjectPool
 from oe_data.render import backgrounds
 from oe_data.sources import calvin_scene
 from oe_data.sources.calvin import CalvinSplit
@@ -25,18 +27,14 @@ IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".webp", ".bmp")
 MAX_USER_SIDE = 224  # user images are shrunk to at most this many pixels per side (web photos can be huge)
 
 
-@dataclass(frozen=True)
-class PoolConfig:
-    # Frames sampled per scene for frame crops (the bank removes near-duplicates, so more frames, more variety).
-    frames_per_scene: int = 64
-    # A crop is dropped when more of its box than this is covered by something nearer the camera than the
-    # object (the robot arm, the sliding door): the bank only models the gripper, the depth image sees the arm.
-    max_occlusion: float = 0.1
-    # Depth tolerance (m) before a pixel counts as in front of the object (sim depth is stored to ~2 mm).
-    depth_margin: float = 0.015
-    # Share of the object's projected box that must lie inside the image; the light bulb of scenes A and D is
-    # always 75% inside, and the bank's default of 0.8 would leave base without any light bulb.
-    min_inside: float = 0.7
+# The suite's pool settings, where they differ from the bank's (oe_data.objects.filters.PoolConfig):
+# the light bulb of scenes A and D is always 75% inside the image, so base needs min_inside at most 0.75 (0.7, as
+# the bank) or it has no light bulb at all.
+SUITE_POOL = PoolConfig(min_inside=0.7)
+# A suite image is the whole picture of its object: a kept crop is dropped when more than 10% of its box is
+# covered by something nearer the camera (the arm, the sliding door), stricter than the bank's 15% (training
+# draws another crop per example); sim depth is stored to ~2 mm, hence the smaller margin.
+SUITE_OCCLUSION = replace(SUITE_POOL, max_occlusion=0.1, occlusion_margin=0.015)
 
 
 @dataclass(frozen=True)
@@ -47,80 +45,44 @@ class ObjectImage:
     image: np.ndarray  # (H, W, 3) uint8 RGB
     rect: tuple[int, int, int, int] | None  # x, y, w, h of the object's box inside `image`; None for user images
     provenance: dict
-
-
-class ObjectPool:
-    """Images per canonical object, in a fixed order; draws are seeded by the caller's generator."""
-
-    def __init__(self, items: Iterable[ObjectImage]):
-        self._by: dict[str, list[ObjectImage]] = {}
-        for item in items:
-            self._by.setdefault(item.object, []).append(item)
+    status: str = "ok"  # suite images are drawn from as they are (ObjectPool's review status)
 
     @property
-    def objects(self) -> list[str]:
-        return sorted(self._by)
-
-    def has(self, obj: str) -> bool:
-        return bool(self._by.get(obj))
-
-    def items(self, obj: str) -> list[ObjectImage]:
-        return list(self._by.get(obj, []))
-
-    def draw(self, obj: str, rng: np.random.Generator) -> ObjectImage:
-        pool = self._by.get(obj)
-        if not pool:
-            raise LookupError(f"no image of '{obj}' in the pool")
-        return pool[int(rng.integers(len(pool)))]
-
-    def summary(self) -> dict:
-        """Per object: how many images and where they came from (for the manifest)."""
-        return {
-            obj: {"source": "+".join(sorted({i.provenance["source"] for i in items})), "count": len(items),
-                  "scenes": sorted({i.provenance.get("scene") for i in items if i.provenance.get("scene")}),
-                  "items": [i.provenance for i in items]}
-            for obj, items in sorted(self._by.items())
-        }  # fmt: skip
+    def scene(self) -> str | None:
+        return self.provenance.get("scene")
 
 
 # -- frame crops ------------------------------------------------------------------------------------
 
 
-def occluded_fraction(depth: np.ndarray, scene: str, scene_obs: np.ndarray, obj: str,
-                      box: tuple[float, float, float, float], margin: float) -> float:
-    """Share of `box`'s pixels whose depth is nearer than the object's nearest corner (something covers it)."""
-    x0, y0, x1, y1 = (int(np.floor(box[0])), int(np.floor(box[1])), int(np.ceil(box[2])), int(np.ceil(box[3])))
-    region = depth[max(y0, 0):max(y1, 0), max(x0, 0):max(x1, 0)]
-    if region.size == 0:
-        return 1.0
-    corners = calvin_scene.object_extents(scene, scene_obs)[obj]
-    nearest = float(calvin_scene.static_camera(scene).depth(corners).min())
-    return float((region < nearest - margin).mean())
+def _occluded(split: CalvinSplit, crop, cfg: PoolConfig) -> float:
+    """Share of the crop's box nearer the camera than the object's nearest corner (something covers it)."""
+    frame = split.read(crop.frame_index, ("depth_static", "scene_obs"))
+    corners = calvin_scene.object_extents(crop.scene, frame["scene_obs"])[crop.object]
+    nearest = float(calvin_scene.static_camera(crop.scene).depth(corners).min())
+    return filters.occluded_fraction(frame["depth_static"], crop.box, nearest, cfg.occlusion_margin)
 
 
 def crop_pool(splits: Sequence[CalvinSplit], scenes: Iterable[str], objects: Sequence[str], seed: int,
-              config: PoolConfig = PoolConfig()) -> tuple[ObjectPool, Counter]:
+              frames_per_scene: int = 64) -> tuple[ObjectPool, Counter]:
     """Static-camera crops of `objects` from the frames of `scenes` (scene-state boxes, bank filters, depth check)."""
     scenes = set(scenes)
-    bank_cfg = BankConfig(min_inside=config.min_inside)
-    convert_cfg = ConvertConfig(objects_per_scene=config.frames_per_scene, seed=seed)
+    convert_cfg = ConvertConfig(objects_per_scene=frames_per_scene, seed=seed)
     items: list[ObjectImage] = []
     dropped: Counter = Counter()
     for split in splits:
         if not scenes & set(split.scenes):
             continue
-        crops, filtered = build_crops(split, convert_cfg, cfg=bank_cfg)
+        crops, filtered = build_crops(split, convert_cfg, cfg=SUITE_POOL)
         dropped.update(filtered)
         for crop in crops:
             if crop.scene not in scenes or crop.object not in objects or crop.status != "ok":
                 continue
-            frame = split.read(crop.frame_index, ("depth_static", "scene_obs"))
-            covered = occluded_fraction(frame["depth_static"], crop.scene, frame["scene_obs"], crop.object, crop.box,
-                                        config.depth_margin)
-            if covered > config.max_occlusion:
+            covered = _occluded(split, crop, SUITE_OCCLUSION)
+            if covered > SUITE_OCCLUSION.max_occlusion:
                 dropped["occluded"] += 1
                 continue
-            x0, y0, _, _ = filters.crop_bounds(crop.box, calvin_scene.IMAGE_SIZE, calvin_scene.IMAGE_SIZE, bank_cfg)
+            x0, y0, _, _ = filters.crop_bounds(crop.box, calvin_scene.IMAGE_SIZE, calvin_scene.IMAGE_SIZE, SUITE_POOL)
             bx = crop.box
             rect = (int(round(bx[0] - x0)), int(round(bx[1] - y0)),
                     max(int(round(bx[2] - bx[0])), 1), max(int(round(bx[3] - bx[1])), 1))

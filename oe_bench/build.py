@@ -1,4 +1,4 @@
-"""oe-bench build: CALVIN's evaluation chains rendered in every instruction type, with base or hard assets."""
+"""oe-bench build: CALVIN's evaluation chains rendered in every subset, with base or hard assets."""
 
 from __future__ import annotations
 
@@ -28,11 +28,11 @@ Progress = Callable[[str, str, int, int], None]
 # -- plan ---------------------------------------------------------------------------------------------
 
 
-def assign(sequences: list[EvalSequence], types: tuple[str, ...], disjoint: bool) -> dict[str, list[EvalSequence]]:
-    """Which chains each type renders: all of them (paired), or dealt round-robin (disjoint)."""
+def assign(sequences: list[EvalSequence], subsets: tuple[str, ...], disjoint: bool) -> dict[str, list[EvalSequence]]:
+    """Which chains each subset renders: all of them (paired), or dealt round-robin (disjoint)."""
     if not disjoint:
-        return {t: list(sequences) for t in types}
-    return {t: [s for s in sequences if s.index % len(types) == k] for k, t in enumerate(types)}
+        return {t: list(sequences) for t in subsets}
+    return {t: [s for s in sequences if s.index % len(subsets) == k] for k, t in enumerate(subsets)}
 
 
 @dataclass
@@ -41,39 +41,39 @@ class _Ledger:
 
     fallbacks: list[dict] = field(default_factory=list)
     tally: dict[str, Counter] = field(default_factory=dict)
-    approximate: Counter = field(default_factory=Counter)  # type -> goals that need not show the chain's state
+    approximate: Counter = field(default_factory=Counter)  # subset -> goals that need not show the chain's state
 
     def count(self, what: str, value: str) -> None:
         self.tally.setdefault(what, Counter())[value] += 1
 
     def add(self, seq: SuiteSequence) -> None:
         for position, sub in enumerate(seq.subtasks):
-            self._note(seq.type, seq.sequence_id, position, sub.task, sub.provenance)
+            self._note(seq.subset, seq.sequence_id, position, sub.task, sub.provenance)
 
-    def _note(self, type_: str, sequence_id: int, position: int, task: str, record: dict) -> None:
-        where = {"type": type_, "sequence_id": sequence_id, "position": position, "task": task}
+    def _note(self, subset: str, sequence_id: int, position: int, task: str, record: dict) -> None:
+        where = {"type": subset, "sequence_id": sequence_id, "position": position, "task": task}
         if record.get("fallback"):
             self.fallbacks.append({**where, "fallback": record["fallback"]})
         for obj in record.get("objects", []):
             if obj.get("fallback"):
                 self.fallbacks.append({**where, "object": obj["object"], "fallback": obj["fallback"]})
             self.count("vos_sources", obj.get("scene") or obj.get("source") or obj.get("fallback", "?"))
-        if type_ == "oif":
+        if subset == "oif":
             self.count("oif_fonts", record["font"])
             self.count("oif_backgrounds", record["background"])
             hand = "font" if record["handwriting_font"] else "effect" if record["handwriting_effect"] else "none"
             self.count("oif_handwriting", hand)
         if "view" in record:
-            self.count(f"{type_}_views", record["view"]["kind"])
-        if "scene" in record and type_ in ("vgr", "vdl"):
-            self.count(f"{type_}_scenes", record["scene"])
+            self.count(f"{subset}_views", record["view"]["kind"])
+        if "scene" in record and subset in ("vgr", "vdl"):
+            self.count(f"{subset}_scenes", record["scene"])
         if "replay_solved" in record:
-            self.count(f"{type_}_replays", "solved" if record["replay_solved"] else "not solved")
+            self.count(f"{subset}_replays", "solved" if record["replay_solved"] else "not solved")
         goal = record.get("goal")
         if goal is not None:
-            self.count(f"{type_}_goals", goal["method"] + ("/" + goal["placement"] if "placement" in goal else ""))
+            self.count(f"{subset}_goals", goal["method"] + ("/" + goal["placement"] if "placement" in goal else ""))
             if goal.get("approximate"):
-                self.approximate[type_] += 1
+                self.approximate[subset] += 1
 
 
 # -- the build ----------------------------------------------------------------------------------------
@@ -115,13 +115,13 @@ def _init_worker(kit: Kit) -> None:
 
 
 def _build_chunk(job: tuple[str, list[EvalSequence]], kit: Kit | None = None) -> list[SuiteSequence]:
-    type_, chains = job
+    subset, chains = job
     kit = kit or _WORKER_KIT
-    return [build_sequence(kit, seq, type_) for seq in chains]
+    return [build_sequence(kit, seq, subset) for seq in chains]
 
 
 def _rows(kit: Kit, plan: dict[str, list[EvalSequence]], workers: int) -> Iterator[SuiteSequence]:
-    """Every row, type by type in plan order; the same rows whatever `workers` (each subtask has its own seed)."""
+    """Every row, subset by subset in plan order; the same rows whatever `workers` (each subtask has its own seed)."""
     jobs = [(t, chains[i:i + CHUNK]) for t, chains in plan.items() for i in range(0, len(chains), CHUNK)]
     if workers <= 1:
         for job in jobs:
@@ -152,7 +152,7 @@ def _build(src: Path, out: Path, claim: outdir.Claim, config: BuildConfig, progr
            workers: int) -> dict:
     splits = _open_source(src)
     sequences = eval_sequences(NUM_SEQUENCES)[: config.num_sequences]
-    plan = assign(sequences, config.types, config.disjoint)
+    plan = assign(sequences, config.subsets, config.disjoint)
     kit = prepare(src, splits, config, plan, progress)
     try:
         return _write(src, out, claim, config, splits, plan, kit, progress, workers)
@@ -169,22 +169,22 @@ def _write(src: Path, out: Path, claim: outdir.Claim, config: BuildConfig, split
     rows = _rows(kit, plan, workers)
     files, counts = [], {}
     try:
-        for type_, chains in plan.items():
+        for subset, chains in plan.items():
             tasks: Counter = Counter()
 
-            def take(type_=type_, chains=chains, tasks=tasks):
+            def take(subset=subset, chains=chains, tasks=tasks):
                 for _ in chains:
                     row = next(rows)
                     tasks.update(row.tasks)
                     ledger.add(row)
                     if progress is not None:
-                        progress("frames", type_, 1, len(chains))
+                        progress("frames", subset, 1, len(chains))
                     yield row
 
-            files.append({"type": type_, **suite.write_sequences(out, type_, take())})
-            counts[type_] = {"sequences": len(chains), "tasks": dict(sorted(tasks.items()))}
+            files.append({"type": subset, **suite.write_sequences(out, subset, take())})
+            counts[subset] = {"sequences": len(chains), "tasks": dict(sorted(tasks.items()))}
             if progress is not None:
-                progress("done", type_, len(chains), len(chains))
+                progress("done", subset, len(chains), len(chains))
     finally:
         rows.close()  # shuts the worker pool down at once, also when a row or a write fails
 

@@ -8,9 +8,10 @@ from pathlib import Path
 import numpy as np
 
 from oe_bench.sequences import NUM_SEQUENCES
-from oe_bench.suite import LEVELS, TYPES
+from oe_bench.suite import LEVELS, SUBSETS
 from oe_data.config import check_seed
 from oe_data.errors import ConfigError
+from oe_data.subsets import registry
 from oe_data.sources.calvin import VALIDATION_SCENE
 
 EVAL_SCENE = VALIDATION_SCENE  # CALVIN evaluates in scene D; the suites' scene_obs are scene-D states
@@ -48,9 +49,10 @@ class BuildConfig:
     level: str = "base"
     # The first N of CALVIN's 1000 evaluation sequences (the paper's per-type size is about 300).
     num_sequences: int = 300
-    # Instruction types to render (lang is the control).
-    types: tuple[str, ...] = TYPES
-    # Deal the N chains round-robin to the types instead of rendering every chain in every type (paired, the default).
+    # Subsets to render (lang is the control).
+    subsets: tuple[str, ...] = SUBSETS
+    # Deal the N chains round-robin to the subsets instead of rendering every chain in every subset (paired, the
+    # default).
     disjoint: bool = False
     # Seed of every random choice; the same source, config and seed give a byte-identical suite.
     seed: int = 0
@@ -71,15 +73,16 @@ class BuildConfig:
     def __post_init__(self) -> None:
         if self.level not in LEVELS:
             raise ConfigError(f"unknown level '{self.level}'; choose from {', '.join(LEVELS)}")
-        unknown = [t for t in self.types if t not in TYPES]
+        known = registry.with_suite_rows()
+        unknown = [t for t in self.subsets if t not in known]
         if unknown:
-            raise ConfigError(f"unknown type(s) {', '.join(unknown)}; choose from {', '.join(TYPES)}")
-        if not self.types:
-            raise ConfigError("no instruction types selected")
+            raise ConfigError(f"unknown subset(s) {', '.join(unknown)}; choose from {', '.join(known)}")
+        if not self.subsets:
+            raise ConfigError("no subsets selected")
         if not 1 <= self.num_sequences <= NUM_SEQUENCES:
             raise ConfigError(f"number of sequences must lie in 1..{NUM_SEQUENCES}, got {self.num_sequences}")
-        if self.disjoint and self.num_sequences < len(self.types):
-            raise ConfigError(f"--disjoint deals {self.num_sequences} sequences to {len(self.types)} types: too few")
+        if self.disjoint and self.num_sequences < len(self.subsets):
+            raise ConfigError(f"--disjoint deals {self.num_sequences} sequences to {len(self.subsets)} subsets: too few")
         if self.image_codec not in IMAGE_CODECS:
             raise ConfigError(f"unknown image codec '{self.image_codec}'; choose from {', '.join(IMAGE_CODECS)}")
         if not 1 <= self.jpeg_quality <= 100:
@@ -91,16 +94,16 @@ class BuildConfig:
         if self.object_images is not None and self.level != "hard":
             raise ConfigError("--object-images is a hard-level option (base crops come from the evaluation frames)")
         check_seed(self.seed)
-        object.__setattr__(self, "types", tuple(t for t in TYPES if t in self.types))
+        object.__setattr__(self, "subsets", registry.ordered(self.subsets))
 
     def to_dict(self) -> dict:
         d = asdict(self)
-        d["types"] = list(self.types)
+        d["subsets"] = list(self.subsets)
         if self.object_images is not None:
             d["object_images"] = Path(self.object_images).name  # the folder's contents are fingerprinted per image
         return d
 
 
-def subtask_rng(seed: int, sequence_id: int, type_: str, position: int) -> np.random.Generator:
-    """One generator per subtask, so that a type's rows do not depend on which other types are built."""
-    return np.random.default_rng([seed, sequence_id, TYPES.index(type_), position])
+def subtask_rng(seed: int, sequence_id: int, subset: str, position: int) -> np.random.Generator:
+    """One generator per subtask, so that a subset's rows do not depend on which other subsets are built."""
+    return np.random.default_rng([seed, sequence_id, registry.get(subset).stream, position])

@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 
-from oe_data.instructions.vdl import demo_frames
+from oe_data.subsets.vdl import demo_frames
 from oe_data.records import Window
 from oe_data.sources.calvin import CalvinSplit
 

@@ -13,7 +13,7 @@ from oe_bench.kit import Kit, draw_demo
 from oe_bench.sequences import EvalSequence
 from oe_bench.sim_render import EVAL_SCENE, CameraMove, draw_move
 from oe_bench.tasks import EVAL_SENTENCES, apply_task
-from oe_data.instructions import vgr as vgr_builder
+from oe_data.subsets import lang, vgr
 from oe_data.records import Segment
 
 SCENE_STREAM = 7  # rng stream of a chain's render scene, apart from the per-subtask streams
@@ -75,7 +75,7 @@ def vgr_row(kit: Kit, task: str, rng: np.random.Generator,
                                        apply_task(chain.state.symbolic, task))
         chain.exact = False
         record["fallback"] = "lang"
-        return (Segment(text=EVAL_SENTENCES[task]),), record, None
+        return lang.instruction(EVAL_SENTENCES[task]), record, None
     goal, how = composed
     move = draw_move(rng) if kit.level.camera_moves else CameraMove()
     image = kit.sim.render(scene, goal.robot_obs, goals.to_scene(goal, scene), move)
@@ -85,7 +85,7 @@ def vgr_row(kit: Kit, task: str, rng: np.random.Generator,
     if scene != chain.scene:
         record["goal"]["scene_drawn"] = chain.scene  # the oracle rejected the goal there (e.g. a block size)
     chain.state = goal
-    return (Segment(text=vgr_builder.PROMPT), Segment(image=kit.encode(image))), record, goal
+    return vgr.instruction(Segment(image=kit.encode(image))), record, goal
 
 
 def _accepting_scene(kit: Kit, task: str, chain: GoalChain, goal: goals.ChainState) -> str | None:
@@ -104,8 +104,8 @@ def _frame_goal(kit: Kit, task: str, rng: np.random.Generator) -> tuple[tuple[Se
     """Without calvin_env (--allow-fallback): the last frame of a window of the task, marked approximate."""
     demo, view, record = draw_demo(kit, task, rng)
     if demo is None:
-        return (Segment(text=EVAL_SENTENCES[task]),), record
+        return lang.instruction(EVAL_SENTENCES[task]), record
     record["frames"] = [demo.goal_frame]
     record["goal"] = {"method": "dataset-frame", "approximate": True}
     (goal,) = kit.frame_images(demo, [demo.goal_frame], view)
-    return (Segment(text=vgr_builder.PROMPT), Segment(image=goal)), record
+    return vgr.instruction(Segment(image=goal)), record

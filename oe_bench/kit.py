@@ -20,6 +20,7 @@ from oe_bench.tasks import EVAL_SENTENCES
 from oe_data import images
 from oe_data.errors import ConfigError, SourceError
 from oe_data.instructions.phrases import Vocabulary, load_vocabulary
+from oe_data.objects.pool import ObjectPool
 from oe_data.render import TextRenderer, TextStyleConfig
 from oe_data.sources.calvin import CalvinSplit
 
@@ -39,8 +40,8 @@ class Kit:
     splits: dict[str, CalvinSplit]
     vocabulary: Vocabulary
     demos: dict[str, Resolved] = field(default_factory=dict)
-    pool: assets.ObjectPool | None = None
-    fallback_pool: assets.ObjectPool | None = None
+    pool: ObjectPool | None = None
+    fallback_pool: ObjectPool | None = None
     object_fallback: dict[str, str] = field(default_factory=dict)  # object -> OBJECT_FALLBACKS key
     renderer: TextRenderer | None = None
     filtered: Counter = field(default_factory=Counter)  # crop candidates dropped, by reason (manifest)
@@ -166,12 +167,11 @@ def _replay_drawn(kit: Kit, chains: list[EvalSequence], progress) -> dict[str, R
 def _prepare_objects(kit: Kit, objects: list[str]) -> list[str]:
     """Fill kit.pool (and the fallback pool); returns the objects without any image (only without --allow-fallback)."""
     config, level, splits = kit.config, kit.level, kit.splits
-    pool_cfg = assets.PoolConfig(frames_per_scene=config.crop_frames)
     crop_splits = [splits[n] for n in level.crop_splits if n in splits]
-    def default_pool(wanted: list[str]) -> assets.ObjectPool:
+    def default_pool(wanted: list[str]) -> ObjectPool:
         if kit.sim is not None and level.render_objects:
             return render_pool(kit.sim, level.render_scenes, wanted, config.seed)
-        pool, dropped = assets.crop_pool(crop_splits, level.scenes, wanted, config.seed, pool_cfg)
+        pool, dropped = assets.crop_pool(crop_splits, level.scenes, wanted, config.seed, config.crop_frames)
         kit.filtered.update(dropped)
         return pool
 
@@ -179,7 +179,7 @@ def _prepare_objects(kit: Kit, objects: list[str]) -> list[str]:
         kit.pool = assets.folder_pool(config.object_images, vos_objects(kit.vocabulary))
         lacking = [o for o in objects if not kit.pool.has(o)]
         if lacking:  # a user folder need not cover every object: the others come from the level's default images
-            kit.pool = _merge_pools(kit.pool, default_pool(lacking), lacking)
+            kit.pool = kit.pool.merged(default_pool(lacking), lacking)
     elif objects:
         kit.pool = default_pool(objects)
     lacking = [o for o in objects if not kit.pool.has(o)]
@@ -189,7 +189,7 @@ def _prepare_objects(kit: Kit, objects: list[str]) -> list[str]:
     if level.object_scene_fallback:
         other_scenes = sorted({s for sp in splits.values() for s in sp.scenes} - set(level.scenes))
     kit.fallback_pool, _ = assets.crop_pool([splits[n] for n in sorted(splits)], other_scenes, lacking,
-                                            config.seed, pool_cfg)
+                                            config.seed, config.crop_frames)
     for obj in lacking:
         kit.object_fallback[obj] = "other-scene" if kit.fallback_pool.has(obj) else "text"
     return []
@@ -198,11 +198,6 @@ def _prepare_objects(kit: Kit, objects: list[str]) -> list[str]:
 def vos_objects(vocabulary: Vocabulary) -> list[str]:
     """Every object an evaluation sentence names (what a VOS image can show)."""
     return sorted({o for task in EVAL_SENTENCES for o in _objects_of(vocabulary, task)})
-
-
-def _merge_pools(first: assets.ObjectPool, second: assets.ObjectPool, objects: list[str]) -> assets.ObjectPool:
-    items = [i for o in first.objects for i in first.items(o)] + [i for o in objects for i in second.items(o)]
-    return assets.ObjectPool(items)
 
 
 def draw_window(kit: Kit, task: str, rng: np.random.Generator) -> tuple[Demo | None, dict]:

@@ -9,7 +9,8 @@ import cv2
 import numpy as np
 
 from oe_bench import goals
-from oe_bench.assets import ObjectImage, ObjectPool, draw_hard_background
+from oe_bench.assets import ObjectImage, draw_hard_background
+from oe_data.objects.pool import ObjectPool
 from oe_bench.initial_state import ROBOT_OBS
 from oe_bench.sim_render import SimRenderer
 from oe_data.render import backgrounds

@@ -1,6 +1,11 @@
-"""One chain in one instruction type: the row builders of lang, vos, oif and vdl, and VGR's goal chain."""
+"""One chain in one subset: the suite row builders of lang, vos, oif and vdl (each calls its subset's instruction);
+VGR's goal chain is oe_bench.goal_images."""
 
 from __future__ import annotations
+
+import importlib
+from collections.abc import Callable
+from functools import lru_cache
 
 import numpy as np
 
@@ -14,37 +19,27 @@ from oe_bench.sequences import EvalSequence
 from oe_bench.suite import Subtask, SuiteSequence
 from oe_bench.tasks import EVAL_SENTENCES
 from oe_data import images
-from oe_data.instructions import vdl as vdl_builder
-from oe_data.instructions.oif import PROMPT as OIF_PROMPT
+from oe_data.errors import ConfigError
 from oe_data.instructions.phrases import Match
 from oe_data.records import Segment
 from oe_data.render.fonts import HANDWRITING_FAMILIES
+from oe_data.subsets import lang, oif, registry, vdl, vos
+from oe_data.subsets.base import SEGMENTS
 
 
-def _lang(kit: Kit, task: str, rng: np.random.Generator) -> tuple[tuple[Segment, ...], dict]:
-    return (Segment(text=EVAL_SENTENCES[task]),), {}
+def lang_row(kit: Kit, task: str, rng: np.random.Generator) -> tuple[tuple[Segment, ...], dict]:
+    return lang.instruction(EVAL_SENTENCES[task]), {}
 
 
-def _vos(kit: Kit, task: str, rng: np.random.Generator) -> tuple[tuple[Segment, ...], dict]:
-    segments: list[Segment] = []
+def vos_row(kit: Kit, task: str, rng: np.random.Generator) -> tuple[tuple[Segment, ...], dict]:
     used: list[dict] = []
-    text = ""
-    for piece in kit.vocabulary.split(EVAL_SENTENCES[task]):
-        if isinstance(piece, str):
-            text += piece
-            continue
-        image, record = _object_image(kit, piece, rng)
-        if image is None:
-            text += piece.text
-        else:
-            if text:
-                segments.append(Segment(text=text))
-                text = ""
-            segments.append(Segment(image=image))
+
+    def draw(match: Match) -> bytes | None:
+        image, record = _object_image(kit, match, rng)
         used.append(record)
-    if text:
-        segments.append(Segment(text=text))
-    return tuple(segments), {"objects": used}
+        return image
+
+    return tuple(vos.instruction(EVAL_SENTENCES[task], kit.vocabulary, draw)), {"objects": used}
 
 
 def _object_image(kit: Kit, match: Match, rng: np.random.Generator) -> tuple[bytes | None, dict]:
@@ -66,32 +61,26 @@ def _object_image(kit: Kit, match: Match, rng: np.random.Generator) -> tuple[byt
     return images.encode(rgb, "png"), record
 
 
-def _oif(kit: Kit, task: str, rng: np.random.Generator) -> tuple[tuple[Segment, ...], dict]:
+def oif_row(kit: Kit, task: str, rng: np.random.Generator) -> tuple[tuple[Segment, ...], dict]:
     rendered = kit.renderer.render(EVAL_SENTENCES[task], rng)
     handwriting_font = rendered.font in HANDWRITING_FAMILIES
     record = {"style": rendered.style, "font": rendered.font, "handwriting_font": handwriting_font,
               "handwriting_effect": rendered.handwriting_effect, "background": rendered.background_kind,
               "font_size": round(rendered.font_size, 2), "rotation": round(rendered.rotation, 2),
               "contrast": round(rendered.contrast, 2), "drawn_text": rendered.text}
-    # PNG always, as training stores OIF images: JPEG smears thin strokes.
-    return (Segment(text=OIF_PROMPT), Segment(image=images.encode(rendered.image, "png"))), record
+    return oif.instruction(rendered.image), record
 
 
-def _vdl(kit: Kit, task: str, rng: np.random.Generator) -> tuple[tuple[Segment, ...], dict]:
+def vdl_row(kit: Kit, task: str, rng: np.random.Generator) -> tuple[tuple[Segment, ...], dict]:
     if kit.replays is not None:
         demo, frame_images, record = _replayed(kit, task, rng)
     else:
         demo, view, record = draw_demo(kit, task, rng)
         frame_images = None if demo is None else kit.frame_images(demo, demo.frames(kit.config.vdl_frames), view)
     if demo is None:
-        return (Segment(text=EVAL_SENTENCES[task]),), record
+        return lang.instruction(EVAL_SENTENCES[task]), record
     record["frames"] = demo.frames(kit.config.vdl_frames)
-    segments = [Segment(text=vdl_builder.PROMPT)]
-    for n, image in enumerate(frame_images):
-        if n:
-            segments.append(Segment(text=" "))
-        segments.append(Segment(image=image))
-    return tuple(segments), record
+    return vdl.instruction([Segment(image=image) for image in frame_images]), record
 
 
 def _replayed(kit: Kit, task: str, rng: np.random.Generator) -> tuple[Demo | None, list[bytes], dict]:
@@ -108,21 +97,28 @@ def _replayed(kit: Kit, task: str, rng: np.random.Generator) -> tuple[Demo | Non
     return demo, frames, record
 
 
-ROW_BUILDERS = {"lang": _lang, "vos": _vos, "oif": _oif, "vdl": _vdl}
+@lru_cache(maxsize=None)
+def row_builder(subset: str) -> Callable:
+    """The suite row builder a subset names (Subset.suite_row, "module:function")."""
+    spec = registry.get(subset)
+    if spec.suite_row is None:
+        raise ConfigError(f"subset '{subset}' has no suite rows; choose from {', '.join(registry.with_suite_rows())}")
+    module, name = spec.suite_row.split(":")
+    return getattr(importlib.import_module(module), name)
 
 
-def build_sequence(kit: Kit, seq: EvalSequence, type_: str) -> SuiteSequence:
-    """One chain in one type: the exact simulator reset state and the five instructions."""
+def build_sequence(kit: Kit, seq: EvalSequence, subset: str) -> SuiteSequence:
+    """One chain in one subset: the exact simulator reset state and the five instructions."""
     robot_obs, scene_obs = initial_env_state(seq.initial_state)
-    chain = goal_images.start_chain(kit, seq, robot_obs, scene_obs) if type_ == "vgr" else None
+    chain = goal_images.start_chain(kit, seq, robot_obs, scene_obs) if registry.get(subset).made_from == SEGMENTS else None
     subtasks = []
     for position, task in enumerate(seq.tasks):
-        rng = subtask_rng(kit.config.seed, seq.index, type_, position)
+        rng = subtask_rng(kit.config.seed, seq.index, subset, position)
         goal = None
-        if chain is not None:
-            instruction, record, goal = goal_images.vgr_row(kit, task, rng, chain)
+        if chain is not None:  # goal chains: each goal composed from the state the chain left
+            instruction, record, goal = row_builder(subset)(kit, task, rng, chain)
         else:
-            instruction, record = ROW_BUILDERS[type_](kit, task, rng)
+            instruction, record = row_builder(subset)(kit, task, rng)
         subtasks.append(Subtask(task, EVAL_SENTENCES[task], instruction, record,
                                 *((goal.robot_obs, goal.scene_obs) if goal is not None else ())))
-    return SuiteSequence(seq.index, type_, dict(seq.initial_state), robot_obs, scene_obs, subtasks)
+    return SuiteSequence(seq.index, subset, dict(seq.initial_state), robot_obs, scene_obs, subtasks)

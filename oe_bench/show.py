@@ -1,4 +1,4 @@
-"""A sheet of one suite sequence: the five subtasks' instructions in every type, laid out as a person reads them."""
+"""A sheet of one suite sequence: the five subtasks' instructions in every subset, laid out as a person reads them."""
 
 from __future__ import annotations
 
@@ -15,14 +15,20 @@ from oe_bench.sim_render import CameraMove
 from oe_bench.suite import Subtask, Suite, SuiteError, SuiteSequence
 from oe_data import images
 from oe_data.shards.files import atomic
+from oe_data.subsets import registry
 
 CELL_W = 330  # px per subtask column
-LABEL_W = 70  # px of the type column
+LABEL_W = 70  # px of the subset column
 PAD = 10
 LINE = 20  # px per text line
 FONT_PX = 15
-# Height an inline image is drawn at, per type (small VOS crops are enlarged so that one can see them).
-IMAGE_H = {"vos": 64, "oif": 190, "vgr": 190, "vdl": 74}
+
+
+def image_height(subset: str) -> int:
+    """Px an inline image of `subset` is drawn at (Subset.sheet_image_height: small VOS crops are enlarged)."""
+    return registry.get(subset).sheet_image_height if subset in registry.names() else DEFAULT_IMAGE_H
+
+
 DEFAULT_IMAGE_H = 96
 INK, GREY, WARN, RULE, PAPER = (20, 20, 20), (110, 110, 110), (190, 40, 30), (205, 205, 205), (255, 255, 255)
 
@@ -83,12 +89,12 @@ def _flow(tokens: list[str | np.ndarray], width: int, image_h: int) -> tuple[lis
     return items, (y + line_h if items else 0)
 
 
-def _note(subtask: Subtask, type_: str) -> str:
+def _note(subtask: Subtask, subset: str) -> str:
     p = subtask.provenance
     parts = []
     if p.get("fallback"):
         parts.append(f"fallback: {p['fallback']}")
-    if type_ in ("vgr", "vdl") and p.get("scene"):
+    if subset in ("vgr", "vdl") and p.get("scene"):
         short = p["scene"].replace("calvin_scene_", "scene ")
         demo = p.get("demo")
         if demo is not None:  # a composed goal: rendered in one scene, its robot/block from a demo maybe elsewhere
@@ -107,10 +113,10 @@ def _note(subtask: Subtask, type_: str) -> str:
             parts.append("approximate goal (dataset frame)")
         elif goal.get("placement"):
             parts.append(f"goal: {goal['placement']}")
-    if type_ == "oif" and p.get("font"):
+    if subset == "oif" and p.get("font"):
         kind = "handwriting font" if p.get("handwriting_font") else "handwriting effect" if p.get("handwriting_effect") else ""
         parts.append(f"{p['font']}, {p['background']}" + (f", {kind}" if kind else ""))
-    if type_ == "vos":
+    if subset == "vos":
         for o in p.get("objects", []):
             src = o.get("scene", o.get("file", "")).replace("calvin_scene_", "")
             parts.append(f"{o['object']}: " + (f"fallback {o['fallback']}" if o.get("fallback") else src))
@@ -129,12 +135,12 @@ def _wrap_words(text: str, width: int, font) -> list[str]:
     return lines + ([line] if line else [])
 
 
-def sequence_sheet(suite: Suite, sequence_id: int, types: list[str] | None = None) -> Image.Image:
-    """The sheet of one sequence: a header with the initial state, one column per subtask, one row per type."""
-    types = types or [t for t in suite.types if sequence_id in suite.sequence_ids(t)]
-    if not types:
+def sequence_sheet(suite: Suite, sequence_id: int, subsets: list[str] | None = None) -> Image.Image:
+    """The sheet of one sequence: a header with the initial state, one column per subtask, one row per subset."""
+    subsets = subsets or [t for t in suite.subsets if sequence_id in suite.sequence_ids(t)]
+    if not subsets:
         _no_sequence(suite, sequence_id)
-    rows = [(t, t, suite.sequence(sequence_id, t)) for t in types]
+    rows = [(t, t, suite.sequence(sequence_id, t)) for t in subsets]
     return _sheet(f"sequence {sequence_id} · {suite.level} · {suite.path.name}", rows)
 
 
@@ -147,25 +153,25 @@ def goal_sheet(base: Suite, hard: Suite, sequence_id: int) -> Image.Image:
     """Base and hard VGR goals of the same subtasks side by side, each with the scene and camera it was rendered with."""
     rows = []
     for s in (base, hard):
-        if "vgr" not in s.types or sequence_id not in s.sequence_ids("vgr"):
+        if "vgr" not in s.subsets or sequence_id not in s.sequence_ids("vgr"):
             _no_sequence(s, sequence_id)
         rows.append((f"{s.level}", "vgr", s.sequence(sequence_id, "vgr")))
     return _sheet(f"sequence {sequence_id} · VGR goals · {base.path.name} vs {hard.path.name}", rows)
 
 
 def _sheet(title: str, rows: list[tuple[str, str, SuiteSequence]]) -> Image.Image:
-    """Rows of (label, type, chain) under a header with the initial state and one column per subtask."""
+    """Rows of (label, subset, chain) under a header with the initial state and one column per subtask."""
     first = rows[0][2]
     small, bold, font = _font(12), _font(FONT_PX, bold=True), _font(FONT_PX)
     width = LABEL_W + len(first.subtasks) * CELL_W + PAD
 
     # Lay out every cell first, to know each row's height.
     laid = []
-    for label, type_, seq in rows:
+    for label, subset, seq in rows:
         cells = []
         for sub in seq.subtasks:
-            items, h = _flow(_tokens(sub), CELL_W - 2 * PAD, IMAGE_H.get(type_, DEFAULT_IMAGE_H))
-            note = _wrap_words(_note(sub, type_), CELL_W - 2 * PAD, small)
+            items, h = _flow(_tokens(sub), CELL_W - 2 * PAD, image_height(subset))
+            note = _wrap_words(_note(sub, subset), CELL_W - 2 * PAD, small)
             cells.append((items, h, note))
         laid.append((label, cells, max(h + 15 * len(n) for _, h, n in cells) + 2 * PAD + 6))
 
@@ -186,9 +192,9 @@ def _sheet(title: str, rows: list[tuple[str, str, SuiteSequence]]) -> Image.Imag
             draw.text((LABEL_W + i * CELL_W + PAD, y + 17 * n), line, font=bold if not line.startswith('"') else small,
                       fill=INK if not line.startswith('"') else GREY)
     y += heads_h
-    for type_, cells, row_h in laid:
+    for subset, cells, row_h in laid:
         draw.line([(PAD, y), (width - PAD, y)], fill=RULE, width=1)
-        draw.text((PAD, y + PAD), type_, font=bold, fill=INK)
+        draw.text((PAD, y + PAD), subset, font=bold, fill=INK)
         for i, (items, h, note) in enumerate(cells):
             x0, y0 = LABEL_W + i * CELL_W + PAD, y + PAD
             _draw_items(sheet, draw, items, x0, y0, font)
@@ -225,9 +231,9 @@ def save_sheet(image: Image.Image, path: str | Path) -> Path:
     return path
 
 
-def show(suite: Suite, sequence_id: int, out: str | Path, types: list[str] | None = None,
+def show(suite: Suite, sequence_id: int, out: str | Path, subsets: list[str] | None = None,
          compare: Suite | None = None) -> Path:
     """Draw the sheet of `sequence_id` into `out` (PNG); with `compare`, the base-vs-hard goal sheet."""
     if compare is not None:
         return save_sheet(goal_sheet(suite, compare, sequence_id), out)
-    return save_sheet(sequence_sheet(suite, sequence_id, types), out)
+    return save_sheet(sequence_sheet(suite, sequence_id, subsets), out)

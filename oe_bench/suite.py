@@ -17,13 +17,16 @@ from oe_data.errors import OEError
 from oe_data.records import Segment
 from oe_data.schema import SEGMENT
 from oe_data.shards.files import atomic, file_entry, sha256, write_json
+from oe_data.subsets import registry
 
 FORMAT_VERSION = 2  # 2: goal_robot_obs / goal_scene_obs on every subtask
 READABLE_VERSIONS = (1, 2)  # a version-1 suite reads with null goal states
 KIND = "oe-calvin-suite"
 MANIFEST = "manifest.json"
 SEQUENCES_DIR = "sequences"
-TYPES = ("lang", "vos", "oif", "vgr", "vdl")  # lang is the control; the order is the sheet's row order
+# The subsets a suite renders, in the canonical order (oe_data.subsets.registry; also the sheet's row order);
+# lang is the control. On disk a table's subset is still its "type" (format version 2).
+SUBSETS = registry.with_suite_rows()
 LEVELS = ("base", "hard")
 BATCH_ROWS = 16  # rows per Arrow record batch: fixed, so that the same rows always give the same bytes
 
@@ -56,8 +59,8 @@ SEQUENCES_V1 = pa.schema([*[SEQUENCES.field(i) for i in range(5)],
                           pa.field("subtasks", pa.list_(_SUBTASK_V1, SEQUENCE_LENGTH), nullable=False)])
 
 
-def sequences_part(type_: str) -> str:
-    return f"{SEQUENCES_DIR}/{type_}.arrow"
+def sequences_part(subset: str) -> str:
+    return f"{SEQUENCES_DIR}/{subset}.arrow"
 
 
 class SuiteError(OEError):
@@ -104,10 +107,10 @@ class Subtask:
 
 @dataclass(frozen=True)
 class SuiteSequence:
-    """One evaluation chain rendered in one instruction type, with the exact simulator state to reset to."""
+    """One evaluation chain rendered in one subset, with the exact simulator state to reset to."""
 
     sequence_id: int
-    type: str
+    subset: str
     initial_state: dict
     robot_obs: np.ndarray  # (15,) float64
     scene_obs: np.ndarray  # (24,) float64, scene-D slot order (red, blue, pink)
@@ -117,10 +120,15 @@ class SuiteSequence:
     def tasks(self) -> tuple[str, ...]:
         return tuple(s.task for s in self.subtasks)
 
+    @property
+    def type(self) -> str:
+        """Deprecated name of `subset`."""
+        return self.subset
+
     def to_arrow(self) -> dict:
         return {
             "sequence_id": self.sequence_id,
-            "type": self.type,
+            "type": self.subset,  # the on-disk name of the subset column (format version 2)
             "initial_state": json.dumps(self.initial_state),
             "robot_obs": [float(v) for v in self.robot_obs],
             "scene_obs": [float(v) for v in self.scene_obs],
@@ -139,16 +147,16 @@ class SuiteSequence:
 # -- writing -------------------------------------------------------------------------------------
 
 
-def write_sequences(out: Path, type_: str, sequences: Iterable[SuiteSequence]) -> dict:
-    """Stream one type's chains into its table (temporary name, fsync, rename); returns the manifest file entry."""
-    rel = sequences_part(type_)
+def write_sequences(out: Path, subset: str, sequences: Iterable[SuiteSequence]) -> dict:
+    """Stream one subset's chains into its table (temporary name, fsync, rename); returns the manifest file entry."""
+    rel = sequences_part(subset)
     path = Path(out) / rel
     rows = 0
     with atomic(path) as tmp, pa.OSFile(str(tmp), "wb") as sink, pa.ipc.new_file(sink, SEQUENCES) as writer:
         batch: list[dict] = []
         for seq in sequences:
-            if seq.type != type_:
-                raise ValueError(f"a '{seq.type}' sequence in the '{type_}' table")
+            if seq.subset != subset:
+                raise ValueError(f"a '{seq.subset}' sequence in the '{subset}' table")
             batch.append(seq.to_arrow())
             rows += 1
             if len(batch) == BATCH_ROWS:
@@ -173,12 +181,12 @@ class Suite:
     def __init__(self, path: str | Path):
         self.path = Path(path)
         self.manifest = _read_manifest(self.path)
-        self.types: tuple[str, ...] = tuple(self.manifest["types"])
+        self.subsets: tuple[str, ...] = tuple(self.manifest["types"])  # on disk: "types"
         self._files = {f["type"]: f for f in self.manifest["files"]}
-        for type_ in self.types:
-            entry = self._files.get(type_)
+        for subset in self.subsets:
+            entry = self._files.get(subset)
             if entry is None:
-                raise SuiteError(f"manifest lists type '{type_}' but no file for it", self.path / MANIFEST)
+                raise SuiteError(f"manifest lists subset '{subset}' but no file for it", self.path / MANIFEST)
             file = self.path / entry["path"]
             if not file.is_file():
                 raise SuiteError("file listed in the manifest is missing", file)
@@ -186,63 +194,68 @@ class Suite:
                 raise SuiteError(f"has {file.stat().st_size} bytes, the manifest says {entry['bytes']} (truncated or replaced)", file)
 
     @property
+    def types(self) -> tuple[str, ...]:
+        """Deprecated name of `subsets`."""
+        return self.subsets
+
+    @property
     def level(self) -> str:
         return self.manifest["level"]
 
     def __repr__(self) -> str:
-        return f"Suite({str(self.path)!r}, level={self.level!r}, types={self.types})"
+        return f"Suite({str(self.path)!r}, level={self.level!r}, subsets={self.subsets})"
 
     @cached_property
     def _tables(self) -> dict[str, pa.Table]:
         tables = {}
-        for type_ in self.types:
-            file = self.path / self._files[type_]["path"]
+        for subset in self.subsets:
+            file = self.path / self._files[subset]["path"]
             try:
                 table = pa.ipc.open_file(pa.memory_map(str(file))).read_all()
             except (pa.ArrowInvalid, OSError) as exc:
                 raise SuiteError(f"is not a readable Arrow file ({exc})", file) from None
             if not (table.schema.equals(SEQUENCES) or table.schema.equals(SEQUENCES_V1)):
                 raise SuiteError("has an unexpected schema (written by another format version?)", file)
-            tables[type_] = table
+            tables[subset] = table
         return tables
 
-    def _table(self, type_: str) -> pa.Table:
-        if type_ not in self.types:
-            raise SuiteError(f"has no type '{type_}' (it has {', '.join(self.types)})", self.path)
-        return self._tables[type_]
+    def _table(self, subset: str) -> pa.Table:
+        if subset not in self.subsets:
+            raise SuiteError(f"has no subset '{subset}' (it has {', '.join(self.subsets)})", self.path)
+        return self._tables[subset]
 
-    def num_sequences(self, type: str | None = None) -> int:
-        return sum(self._table(t).num_rows for t in ([type] if type else self.types))
+    def num_sequences(self, subset: str | None = None) -> int:
+        return sum(self._table(t).num_rows for t in ([subset] if subset else self.subsets))
 
-    def sequence_ids(self, type: str | None = None) -> list[int]:
-        """Sequence ids in file order (ascending); over all types when `type` is None (sorted, unique)."""
-        ids = {i for t in ([type] if type else self.types) for i in self._table(t).column("sequence_id").to_pylist()}
+    def sequence_ids(self, subset: str | None = None) -> list[int]:
+        """Sequence ids in file order (ascending); over all subsets when `subset` is None (sorted, unique)."""
+        ids = {i for t in ([subset] if subset else self.subsets) for i in self._table(t).column("sequence_id").to_pylist()}
         return sorted(ids)
 
-    def sequences(self, type: str | None = None) -> Iterator[SuiteSequence]:
-        """Every chain of `type` (all types, in manifest order, when None), ascending sequence_id."""
-        for type_ in [type] if type else self.types:
-            table = self._table(type_)
+    def sequences(self, subset: str | None = None) -> Iterator[SuiteSequence]:
+        """Every chain of `subset` (all subsets, in manifest order, when None), ascending sequence_id."""
+        for subset in [subset] if subset else self.subsets:
+            table = self._table(subset)
             for batch in table.to_batches(max_chunksize=64):
                 for row in batch.to_pylist():
                     yield SuiteSequence.from_arrow(row)
 
-    def sequence(self, sequence_id: int, type: str) -> SuiteSequence:
+    def sequence(self, sequence_id: int, subset: str) -> SuiteSequence:
         """One chain; SuiteError when the suite does not hold it."""
-        table = self._table(type)
+        table = self._table(subset)
         hits = np.flatnonzero(table.column("sequence_id").to_numpy() == sequence_id)
         if not len(hits):
-            raise SuiteError(f"type '{type}' has no sequence {sequence_id}", self.path)
+            raise SuiteError(f"subset '{subset}' has no sequence {sequence_id}", self.path)
         return SuiteSequence.from_arrow(table.slice(int(hits[0]), 1).to_pylist()[0])
 
     def verify(self) -> int:
         """Check every table's sha256 against the manifest; returns the number of files checked."""
-        for type_ in self.types:
-            entry = self._files[type_]
+        for subset in self.subsets:
+            entry = self._files[subset]
             file = self.path / entry["path"]
             if sha256(file) != entry["sha256"]:
                 raise SuiteError("checksum differs from the manifest (corrupt or modified)", file)
-        return len(self.types)
+        return len(self.subsets)
 
 
 def _read_manifest(path: Path) -> dict:
@@ -287,11 +300,11 @@ CALVIN_TASK_TOTALS = {
 
 
 def suite_info(suite: Suite) -> dict:
-    """Counts per type and task, set against CALVIN's task frequencies, and the fallbacks taken."""
+    """Counts per subset and task, set against CALVIN's task frequencies, and the fallbacks taken."""
     m = suite.manifest
     calvin_total = sum(CALVIN_TASK_TOTALS.values())
     tasks = sorted(CALVIN_TASK_TOTALS, key=lambda t: -CALVIN_TASK_TOTALS[t])
-    per_type = {t: m["counts"][t]["tasks"] for t in suite.types}
+    per_subset = {t: m["counts"][t]["tasks"] for t in suite.subsets}
     fallbacks: dict[str, Counter] = {}
     approximate = dict(m.get("assets", {}).get("approximate_goals", {}))
     for f in m.get("fallbacks", []):
@@ -301,10 +314,10 @@ def suite_info(suite: Suite) -> dict:
         "path": str(suite.path),
         "level": m["level"],
         "seed": m["seed"],
-        "types": list(suite.types),
-        "sequences": {t: m["counts"][t]["sequences"] for t in suite.types},
-        "subtasks": {t: sum(per_type[t].values()) for t in suite.types},
-        "tasks": {task: {t: per_type[t].get(task, 0) for t in suite.types} for task in tasks},
+        "subsets": list(suite.subsets),
+        "sequences": {t: m["counts"][t]["sequences"] for t in suite.subsets},
+        "subtasks": {t: sum(per_subset[t].values()) for t in suite.subsets},
+        "tasks": {task: {t: per_subset[t].get(task, 0) for t in suite.subsets} for task in tasks},
         "calvin_share": {task: CALVIN_TASK_TOTALS[task] / calvin_total for task in tasks},
         "fallbacks": {t: dict(c) for t, c in fallbacks.items()},
         "approximate_goals": approximate,

@@ -10,6 +10,7 @@ from pathlib import Path
 
 from oe_data.errors import ConfigError, OEWarning
 from oe_data.layout import SUBSETS
+from oe_data.subsets import registry
 
 IMAGE_CODECS = ("jpeg", "png")
 FORMATS = ("arrow", "mcap", "both")
@@ -29,7 +30,7 @@ def check_seed(seed: int) -> int:
 class ConvertConfig:
     """What changes a conversion's bytes; each field's comment is also its `oe-data convert --help` text."""
 
-    # Subsets to build (written in the canonical order of layout.SUBSETS, whatever order they are given in).
+    # Subsets to build (written in the canonical order of the subset registry, whatever order they are given in).
     subsets: tuple[str, ...] = SUBSETS
     # Fraction of the annotated windows drawn for each subset (independently per subset); VGR draws
     # fraction x windows raw segments. 0.4 each gives about twice the source (the paper's recipe).
@@ -58,13 +59,14 @@ class ConvertConfig:
     vocabulary: str | None = None
 
     def __post_init__(self) -> None:
-        unknown = [s for s in self.subsets if s not in SUBSETS]
+        known = registry.names()
+        unknown = [s for s in self.subsets if s not in known]
         if unknown:
-            raise ConfigError(f"unknown subset(s) {', '.join(unknown)}; choose from {', '.join(SUBSETS)}")
+            raise ConfigError(f"unknown subset(s) {', '.join(unknown)}; choose from {', '.join(known)}")
         if not self.subsets:
             raise ConfigError("no subsets selected")
         for name, value in self.fractions.items():
-            if name not in SUBSETS:
+            if name not in known:
                 raise ConfigError(f"fraction for unknown subset '{name}'")
             if not 0.0 <= value <= 1.0:
                 raise ConfigError(f"fraction for '{name}' must lie in [0, 1], got {value}")
@@ -91,8 +93,11 @@ class ConvertConfig:
             raise ConfigError(f"--objects-per-scene must be at least 1 (frames sampled per scene for the VOS bank), "
                               f"got {self.objects_per_scene}")
         # Canonical order, so that the same selection always hashes the same.
-        object.__setattr__(self, "subsets", tuple(s for s in SUBSETS if s in self.subsets))
-        object.__setattr__(self, "fractions", {s: float(self.fractions.get(s, 0.4)) for s in SUBSETS})
+        object.__setattr__(self, "subsets", registry.ordered(self.subsets))
+        # Every built-in subset has a fraction (so that a config hashes the same whatever is registered), and
+        # so has every selected one.
+        fractions = {s: float(self.fractions.get(s, 0.4)) for s in registry.ordered((*SUBSETS, *self.subsets))}
+        object.__setattr__(self, "fractions", fractions)
 
     def validate(self) -> "ConvertConfig":
         """What needs a look-up (detector names and models, the vocabulary file): called before any output exists."""

@@ -14,8 +14,8 @@ import pyarrow as pa
 
 from oe_data import images, layout
 from oe_data.config import ConvertConfig
-from oe_data.instructions.base import BuildContext, PlanItem
-from oe_data.instructions.registry import builder
+from oe_data.subsets import registry
+from oe_data.subsets.base import BuildContext, PlanItem
 from oe_data.plan import sample_rng
 from oe_data.progress import frames_done
 from oe_data.records import tally_provenance
@@ -103,7 +103,7 @@ def run_job(spec: JobSpec) -> dict:
     samples = defaultdict(list)
     skipped: Counter = Counter()
     for item in spec.items:
-        sample = builder(item.subset)(item, sample_rng(config.seed, item), ctx)
+        sample = registry.get(item.subset).build(item, sample_rng(config.seed, item), ctx)
         if sample is None:
             skipped[item.subset] += 1
         else:

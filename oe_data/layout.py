@@ -11,7 +11,9 @@ SAMPLES_DIR = "samples"
 OBJECTS_DIR = "objects"
 MCAP_DIR = "mcap"
 
-SUBSETS = ("lang", "vos", "oif", "vdl", "vgr")
+from oe_data.subsets.registry import MODULES as _SUBSET_MODULES  # noqa: E402
+
+SUBSETS = tuple(_SUBSET_MODULES)  # the built-in subsets, in the canonical order (oe_data.subsets.registry)
 
 
 def frame_part(job: int) -> str:

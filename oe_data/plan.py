@@ -8,7 +8,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from oe_data.config import ConvertConfig
-from oe_data.instructions.base import PlanItem
+from oe_data.subsets import registry
+from oe_data.subsets.base import SEGMENTS, PlanItem
 from oe_data.sources.calvin import CalvinSplit
 
 
@@ -22,20 +23,11 @@ def sample_rng(seed: int, item: PlanItem) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence([seed, subset_key(item.subset), item.start, item.end, window + 1]))
 
 
-def vgr_candidates(split: CalvinSplit, length: int) -> list[tuple[int, int, int]]:
-    """Non-overlapping `length`-frame segments from each episode's start; none crosses an episode boundary."""
-    out = []
-    for episode in split.episodes:
-        for start in range(episode.start, episode.end - length + 2, length):
-            out.append((start, start + length - 1, episode.index))
-    return out
-
-
 @dataclass(frozen=True)
 class Plan:
     items: tuple[PlanItem, ...]  # sorted by (start, subset order, end)
     frames: np.ndarray  # sorted unique frame ids that any item needs
-    vgr_candidates: int
+    vgr_candidates: int  # raw segments the segment subsets could draw from (the manifest's plan section)
 
     def count(self, subset: str) -> int:
         return sum(1 for item in self.items if item.subset == subset)
@@ -44,10 +36,13 @@ class Plan:
 def make_plan(split: CalvinSplit, config: ConvertConfig) -> Plan:
     windows = split.windows
     items: list[PlanItem] = []
+    candidates = 0
     for subset in config.subsets:
+        spec = registry.get(subset)
         rng = np.random.default_rng(np.random.SeedSequence([config.seed, subset_key(subset)]))
-        if subset == "vgr":
-            pool = vgr_candidates(split, config.segment_length)
+        if spec.made_from == SEGMENTS:  # raw segments, e.g. VGR's: as many as fraction x windows, at most all
+            pool = spec.segments(split, config)
+            candidates = len(pool)
             k = min(round(config.fraction(subset) * len(windows)), len(pool))
             for i in sorted(rng.choice(len(pool), size=k, replace=False).tolist()):
                 start, end, episode = pool[i]
@@ -63,4 +58,6 @@ def make_plan(split: CalvinSplit, config: ConvertConfig) -> Plan:
         frames = np.unique(np.concatenate([np.arange(it.start, it.end + 1, dtype=np.int64) for it in items]))
     else:
         frames = np.zeros(0, dtype=np.int64)
-    return Plan(tuple(items), frames, len(vgr_candidates(split, config.segment_length)))
+    if not candidates:  # no segment subset selected: the manifest still says what VGR could draw from
+        candidates = len(registry.get("vgr").segments(split, config))
+    return Plan(tuple(items), frames, candidates)

@@ -9,7 +9,8 @@ import numpy as np
 from oe_data import images, layout
 from oe_data.config import check_seed
 from oe_data.errors import ConfigError, ShardError, SourceError
-from oe_data.instructions.vdl import demo_frames
+from oe_data.subsets import registry
+from oe_data.subsets.vdl import demo_frames
 from oe_data.records import Sample
 from oe_data.render.sheet import BREAK, Picture, SheetRow, contact_sheet, save_png
 from oe_data.shards.manifest import looks_like_shard_set
@@ -37,9 +38,9 @@ def _parse_subsets(subset: str | None, present: list[str]) -> list[str]:
     if subset is None or subset.strip() in ("", "all"):
         return present
     wanted = [s.strip() for s in subset.split(",") if s.strip()]
-    unknown = [s for s in wanted if s not in layout.SUBSETS]
+    unknown = [s for s in wanted if s not in registry.names()]
     if unknown:
-        raise ConfigError(f"unknown subset(s) {', '.join(unknown)}; choose from {', '.join(layout.SUBSETS)} or all")
+        raise ConfigError(f"unknown subset(s) {', '.join(unknown)}; choose from {', '.join(registry.names())} or all")
     return wanted
 
 

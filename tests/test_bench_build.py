@@ -13,13 +13,13 @@ from oe_bench import assets
 from oe_bench.build import BuildConfig, build_suite
 from oe_bench.initial_state import initial_env_state
 from oe_bench.sim_render import CameraMove
-from oe_bench.show import CELL_W, IMAGE_H, LABEL_W, PAD, goal_sheet, sequence_sheet
-from oe_bench.suite import TYPES, open_suite
+from oe_bench.show import CELL_W, LABEL_W, PAD, goal_sheet, image_height, sequence_sheet
+from oe_bench.suite import SUBSETS, open_suite
 from oe_bench.tasks import EVAL_SENTENCES
 from oe_data import images
 from oe_data.errors import ConfigError, SourceError
-from oe_data.instructions.oif import PROMPT as OIF_PROMPT
-from oe_data.objects.filters import BankConfig, crop_bounds
+from oe_data.subsets.oif import PROMPT as OIF_PROMPT
+from oe_data.objects.filters import crop_bounds
 from oe_data.sources.calvin import open_calvin
 
 N = 6
@@ -47,8 +47,8 @@ def _decoded(seg_bytes: bytes) -> np.ndarray:
 def test_chains_are_calvins_with_exact_reset_states(built, shared_calvin):
     reference = json.loads((shared_calvin / "eval_sequences.json").read_text())
     s = open_suite(built / "base")
-    assert s.types == TYPES
-    for type_ in TYPES:
+    assert s.subsets == SUBSETS
+    for type_ in SUBSETS:
         rows = list(s.sequences(type_))
         assert [r.sequence_id for r in rows] == list(range(N))  # paired: every type renders the same chains
         for r in rows:
@@ -130,7 +130,7 @@ def test_view_changes_never_swap_left_and_right():
 
 def test_vos_base_crops_are_evaluation_frames_and_hard_ones_are_not(built, splits):
     base, hard = open_suite(built / "base"), open_suite(built / "hard")
-    cfg = BankConfig(min_inside=assets.PoolConfig().min_inside)
+    cfg = assets.SUITE_POOL
     base_images = []
     for r in base.sequences("vos"):
         for sub in r.subtasks:
@@ -189,7 +189,7 @@ def test_fallbacks_are_recorded_per_subtask(built):
         recorded = {(f["type"], f["sequence_id"], f["position"], f.get("object")): f["fallback"]
                     for f in s.manifest["fallbacks"]}
         found = {}
-        for type_ in s.types:
+        for type_ in s.subsets:
             for r in s.sequences(type_):
                 for k, sub in enumerate(r.subtasks):
                     if sub.provenance.get("fallback"):
@@ -207,20 +207,20 @@ def test_fallbacks_are_recorded_per_subtask(built):
 
 def test_missing_demos_are_an_error_listing_the_tasks(sim_mini, tmp_path):
     with pytest.raises(SourceError) as err:
-        build_suite(sim_mini, tmp_path / "x", BuildConfig(level="base", num_sequences=N, types=("vdl", "lang")))
+        build_suite(sim_mini, tmp_path / "x", BuildConfig(level="base", num_sequences=N, subsets=("vdl", "lang")))
     line = err.value.line()
     assert "\n" not in line and "--allow-fallback" in line
     assert "open_drawer" in line and "lift_pink_block_table" in line and "close_drawer" not in line
     assert not (tmp_path / "x" / "manifest.json").exists()
     # A composed VGR goal needs a demo only for block tasks: articulated ones take their post-task values.
     with pytest.raises(SourceError) as err:
-        build_suite(sim_mini, tmp_path / "x", BuildConfig(level="base", num_sequences=N, types=("vgr",)))
+        build_suite(sim_mini, tmp_path / "x", BuildConfig(level="base", num_sequences=N, subsets=("vgr",)))
     line = err.value.line()
     assert "lift_pink_block_table" in line and "open_drawer" not in line and "move_slider_right" not in line
 
 
 def test_two_builds_are_byte_identical_and_types_are_independent(sim_mini, built, tmp_path):
-    config = BuildConfig(level="hard", num_sequences=3, types=("vos", "oif", "vgr", "vdl"), allow_fallback=True)
+    config = BuildConfig(level="hard", num_sequences=3, subsets=("vos", "oif", "vgr", "vdl"), allow_fallback=True)
     build_suite(sim_mini, tmp_path / "a", config)
     build_suite(sim_mini, tmp_path / "b", config, workers=2)
     names = sorted(p.relative_to(tmp_path / "a") for p in (tmp_path / "a").rglob("*") if p.is_file())
@@ -236,7 +236,7 @@ def test_two_builds_are_byte_identical_and_types_are_independent(sim_mini, built
 
 
 def test_disjoint_deals_the_sequences_to_the_types(sim_mini, tmp_path):
-    config = BuildConfig(num_sequences=7, types=("lang", "vgr"), disjoint=True, allow_fallback=True)
+    config = BuildConfig(num_sequences=7, subsets=("lang", "vgr"), disjoint=True, allow_fallback=True)
     m = build_suite(sim_mini, tmp_path / "d", config)
     s = open_suite(tmp_path / "d")
     assert s.sequence_ids("lang") == [0, 2, 4, 6] and s.sequence_ids("vgr") == [1, 3, 5]
@@ -250,7 +250,7 @@ def test_object_image_folder_supplies_hard_vos_images(sim_mini, tmp_path):
     photo[:, :, 0] = 180
     photo[100:200, 60:180] = (250, 30, 20)
     (folder / "red block" / "photo1.png").write_bytes(images.encode(photo, "png"))
-    config = BuildConfig(level="hard", num_sequences=N, types=("vos",), object_images=str(folder), allow_fallback=True)
+    config = BuildConfig(level="hard", num_sequences=N, subsets=("vos",), object_images=str(folder), allow_fallback=True)
     m = build_suite(sim_mini, tmp_path / "s", config)
     assert m["assets"]["objects"]["red_block"]["source"] == "folder"
     assert m["assets"]["objects"]["drawer"]["source"] == "render" and m["assets"]["objects"]["drawer"]["count"] >= 3
@@ -291,7 +291,7 @@ def test_goal_sheet_shows_base_and_hard_goals_side_by_side(built):
     # Both goal images of subtask 1 (push_blue_block_left) are pasted: their resized pixels occur on the sheet.
     for s in (base, hard):
         goal = images.decode(s.sequence(5, "vgr").subtasks[0].images[0])
-        small = cv2.resize(goal, (IMAGE_H["vgr"], IMAGE_H["vgr"]), interpolation=cv2.INTER_CUBIC)
+        small = cv2.resize(goal, (image_height("vgr"), image_height("vgr")), interpolation=cv2.INTER_CUBIC)
         assert cv2.matchTemplate(sheet, small, cv2.TM_CCOEFF_NORMED).max() > 0.98
 
 
@@ -310,7 +310,7 @@ def test_cli_builds_shows_and_reports(sim_mini, built, tmp_path):
     res = _cli("show", built / "base", "--sequence", 5, "--compare", built / "hard", "--out", tmp_path / "goals.png")
     assert res.exit_code == 0, res.output
     assert images.decode((tmp_path / "goals.png").read_bytes()).shape[0] < 700  # two rows only
-    res = _cli("build", sim_mini, "--out", tmp_path / "s", "--num-sequences", 2, "--types", "lang,oif")
+    res = _cli("build", sim_mini, "--out", tmp_path / "s", "--num-sequences", 2, "--subsets", "lang,oif")
     assert res.exit_code == 0, res.output
     assert "base suite: lang 2, oif 2 sequences" in res.output
     again = _cli("build", sim_mini, "--out", tmp_path / "s", "--num-sequences", 2, "--types", "lang")
@@ -328,12 +328,12 @@ def test_bad_input_is_one_line_and_exit_2(case, sim_mini, built, tmp_path):
         "no-validation": ("build", sim_mini / "training", "--out", out, "--level", "hard"),
         "unknown-level": ("build", sim_mini, "--out", out, "--level", "expert"),
         "empty-object-folder": ("build", sim_mini, "--out", out, "--level", "hard", "--object-images", tmp_path),
-        "unknown-type": ("build", sim_mini, "--out", out, "--types", "lang,smell"),
+        "unknown-type": ("build", sim_mini, "--out", out, "--subsets", "lang,smell"),
         "no-sequence": ("show", built / "base", "--sequence", 999, "--out", out / "x.png"),
     }[case]
     expected = {
         "no-validation": "has no validation/ split", "unknown-level": "unknown level 'expert'",
-        "empty-object-folder": "holds no images", "unknown-type": "unknown type(s) smell",
+        "empty-object-folder": "holds no images", "unknown-type": "unknown subset(s) smell",
         "no-sequence": "holds no sequence 999",
     }[case]
     res = _cli(*args)

@@ -22,8 +22,9 @@ from oe_data.convert import RunOptions
 from oe_data.layout import SUBSETS
 from oe_train.config import TrainConfig
 
-CLI_ONLY = {"convert": {"src", "out", "debug"}, "train": {"debug"}, "build": {"src", "out", "workers", "overwrite", "debug"},
-            "eval": {"debug"}}
+# types / deprecated_types: the hidden, deprecated name --types of --subsets
+CLI_ONLY = {"convert": {"src", "out", "debug"}, "train": {"debug"},
+            "build": {"src", "out", "workers", "overwrite", "debug", "types"}, "eval": {"debug", "deprecated_types"}}
 HIDDEN = {"run"}  # EvalConfig.run: its RunOptions fields are options of their own
 
 
@@ -157,7 +158,7 @@ def fake_build(seen: dict):
 def test_bench_defaults_follow_the_dataclasses(monkeypatch, tmp_path):
     build_fields, eval_fields = BuildConfig.__dataclass_fields__, EvalConfig.__dataclass_fields__
     monkeypatch.setattr(build_fields["num_sequences"], "default", 12)
-    monkeypatch.setattr(build_fields["types"], "default", ("vgr", "lang"))
+    monkeypatch.setattr(build_fields["subsets"], "default", ("vgr", "lang"))
     monkeypatch.setattr(build_fields["jpeg_quality"], "default", 80)
     monkeypatch.setattr(eval_fields["max_steps"], "default", 99)
     monkeypatch.setattr(EvalRunOptions.__dataclass_fields__["videos"], "default", 2)
@@ -171,7 +172,7 @@ def test_bench_defaults_follow_the_dataclasses(monkeypatch, tmp_path):
     result = CliRunner().invoke(bench_app, ["build", "src", "--out", "suite"])
     assert result.exit_code == 0, result.output
     assert seen["c"].num_sequences == 12 and seen["c"].jpeg_quality == 80 and seen["c"].level == "base"
-    assert seen["c"].types == ("lang", "vgr") and seen["w"] == 1 and seen["o"] is False  # canonical type order
+    assert seen["c"].subsets == ("lang", "vgr") and seen["w"] == 1 and seen["o"] is False  # canonical type order
 
     def evaluate(config, progress):
         seen["e"] = config
@@ -191,23 +192,27 @@ def test_bench_defaults_follow_the_dataclasses(monkeypatch, tmp_path):
 def test_bench_options_keep_their_syntax(monkeypatch, tmp_path):
     seen = {}
     monkeypatch.setattr("oe_bench.build.build_suite", fake_build(seen))
-    result = CliRunner().invoke(bench_app, ["build", "src", "-o", "suite", "--level", "hard", "--types", "vdl, oif",
+    result = CliRunner().invoke(bench_app, ["build", "src", "-o", "suite", "--level", "hard", "--subsets", "vdl, oif",
                                             "--object-images", str(tmp_path / "objects"), "--disjoint", "--seed", "3",
                                             "--allow-fallback", "--image-codec", "png", "--workers", "2", "--overwrite"])
     assert result.exit_code == 0, result.output
     c = seen["c"]
-    assert c.types == ("oif", "vdl") and c.object_images == str(tmp_path / "objects") and c.level == "hard"
+    assert c.subsets == ("oif", "vdl") and c.object_images == str(tmp_path / "objects") and c.level == "hard"
     assert c.disjoint and c.allow_fallback and c.seed == 3 and c.image_codec == "png"
     assert seen["w"] == 2 and seen["o"] is True
-    result = CliRunner().invoke(bench_app, ["build", "src", "-o", "suite", "--types", "lang,nope"])
-    assert result.exit_code == 2 and "unknown type(s) nope" in result.output
-    assert CliRunner().invoke(bench_app, ["build", "src", "-o", "suite", "--types", ""]).exit_code == 2
+    result = CliRunner().invoke(bench_app, ["build", "src", "-o", "suite", "--subsets", "lang,nope"])
+    assert result.exit_code == 2 and "unknown subset(s) nope" in result.output
+    assert CliRunner().invoke(bench_app, ["build", "src", "-o", "suite", "--subsets", ""]).exit_code == 2
+    # --types: the deprecated, hidden name of --subsets
+    result = CliRunner().invoke(bench_app, ["build", "src", "-o", "suite", "--types", "vgr,lang"])
+    assert result.exit_code == 0, result.output
+    assert seen["c"].subsets == ("lang", "vgr") and "--types" not in help_of(bench_app, "build")
 
     monkeypatch.setattr("oe_bench.evaluate.runner.evaluate", lambda config, progress: seen.update(e=config) or {})
     (tmp_path / "r").mkdir()
     (tmp_path / "r" / "results.md").write_text("")
     result = CliRunner().invoke(bench_app, [
-        "eval", str(tmp_path / "suite"), "--policy", "http://h:1", "-o", str(tmp_path / "r"), "--types", "vgr,lang",
+        "eval", str(tmp_path / "suite"), "--policy", "http://h:1", "-o", str(tmp_path / "r"), "--subsets", "vgr,lang",
         "--sequences", "0:5", "--render-every-step", "--no-serve-policy", "--dataset", str(tmp_path / "calvin"),
         "--executor", "ray", "--ray-address", "h:2", "--workers", "3", "--resume", "--video-format", "gif"])
     assert result.exit_code == 0, result.output

@@ -16,7 +16,7 @@ from oe_data.detect.base import Detection, FrameContext
 from oe_data.detect.registry import OPEN_VOCABULARY, make_detector, resolve_model
 from oe_data.errors import ConfigError
 from oe_data.objects.bank import build_crops
-from oe_data.objects.filters import BankConfig
+from oe_data.objects.filters import PoolConfig
 from oe_data.sources import calvin_scene
 from oe_data.sources.calvin import CalvinSplit
 
@@ -153,7 +153,7 @@ class Shifted:
 
 def test_cross_check_flags_low_iou_boxes(sim_mini):
     split = CalvinSplit(sim_mini / "training")
-    cfg = BankConfig()
+    cfg = PoolConfig()
     crops, _ = build_crops(split, ConvertConfig(subsets=("vos",), objects_per_scene=10), detector=Shifted(), cfg=cfg)
     statuses = Counter((c.object, c.status) for c in crops)
     assert statuses[("blue_block", "flagged")] >= 1 and statuses[("blue_block", "ok")] == 0

@@ -354,7 +354,7 @@ def test_cli_replays_a_split_on_the_stand_in(tmp_path, monkeypatch):
     res = CliRunner().invoke(cli(), ["eval", str(split), "--policy", "replay", "--out", str(tmp_path / "r"),
                                      "--sequences", "0:2", "--max-steps", "40"])
     assert res.exit_code == 0, res.output
-    assert "| Instruction type | LH-1 |" in res.output
+    assert "| Subset | LH-1 |" in res.output
     data = json.loads((tmp_path / "r" / "results.json").read_text())
     assert [s["sequence_id"] for s in data["sequences"]] == [0, 1] and data["policy"] == "replay"
     assert data["source"]["kind"] == "calvin-split"

@@ -80,7 +80,7 @@ def example_report() -> dict:
 def test_markdown_table_is_the_papers_layout():
     text = markdown(example_report())
     lines = text.splitlines()
-    assert lines[0] == "| Instruction type | LH-1 | LH-2 | LH-3 | LH-4 | LH-5 | Avg. Len |"
+    assert lines[0] == "| Subset | LH-1 | LH-2 | LH-3 | LH-4 | LH-5 | Avg. Len |"
     assert lines[2].startswith("| Lang | 75.0% (30.1–95.4) | 50.0% (15.0–85.0) | 50.0% (15.0–85.0) | "
                                "25.0% (4.6–69.9) | 25.0% (4.6–69.9) | 2.25 (")
     assert lines[3].startswith("| VOS | 0.0% (0.0–49.0) |")

@@ -14,8 +14,9 @@ from oe_data import images, layout
 from oe_data.config import ConvertConfig
 from oe_data.errors import ConfigError, ShardError
 from oe_data.objects import filters
-from oe_data.objects.bank import Crop, ObjectBank, build_bank, load_bank, read_objects, sample_frames, scene_frames
-from oe_data.objects.filters import BankConfig
+from oe_data.objects.pool import ObjectPool
+from oe_data.objects.bank import Crop, build_bank, load_bank, read_objects, sample_frames, scene_frames
+from oe_data.objects.filters import PoolConfig
 from oe_data.schema import OBJECTS
 from oe_data.shards.files import sha256
 from oe_data.sources import calvin_scene
@@ -69,7 +70,7 @@ def test_table_and_provenance(bank_dir, crops, split):
         assert 0 <= x0 < x1 <= 200 and 0 <= y0 < y1 <= 200
         # The crop is the padded box of the frame's own pixels.
         rgb = split.read(c.frame_index, ("rgb_static",))["rgb_static"]
-        bx0, by0, bx1, by1 = filters.crop_bounds(c.box, 200, 200, BankConfig())
+        bx0, by0, bx1, by1 = filters.crop_bounds(c.box, 200, 200, PoolConfig())
         np.testing.assert_array_equal(images.decode(c.image), rgb[by0:by1, bx0:bx1])
 
 
@@ -109,7 +110,7 @@ def test_drawer_crop_lies_over_the_drawer(crops, split):
         u, v = calvin_scene.project(calvin_scene.anchor(c.scene, a["scene_obs"], "drawer_handle"), c.scene)
         x0, y0, x1, y1 = c.box
         assert x0 <= u <= x1 and y0 <= v <= y1  # the drawer handle is inside the box
-        bx0, by0, _, _ = filters.crop_bounds(c.box, 200, 200, BankConfig())
+        bx0, by0, _, _ = filters.crop_bounds(c.box, 200, 200, PoolConfig())
         pixel = images.decode(c.image)[int(v) - by0, int(u) - bx0].astype(int)
         assert pixel.max() < 90 and pixel.max() - pixel.min() < 12, pixel  # the handle's dark grey
 
@@ -119,7 +120,7 @@ def test_filters_removed_occluded_cut_and_duplicate_crops(bank_dir, crops, split
     filtered = files[layout.objects_part(0)]["filtered"]
     # The arm works over these objects in sim_mini, and static objects repeat from frame to frame.
     assert filtered["gripper"] > 0 and filtered["occluded"] > 0 and filtered["duplicate"] > 0
-    cfg = BankConfig()
+    cfg = PoolConfig()
     for c in crops:
         a = split.read(c.frame_index, ("scene_obs", "robot_obs", "depth_static"))
         ref = calvin_scene.object_boxes(c.scene, a["scene_obs"], a["robot_obs"])[c.object]
@@ -144,7 +145,7 @@ def test_occluded_fraction_counts_pixels_in_front():
 
 
 def test_cut_by_border():
-    cfg = BankConfig()
+    cfg = PoolConfig()
     half_out = calvin_scene.Box(0.0, 0.0, 10.0, 10.0, raw=(-10.0, 0.0, 10.0, 10.0), clipped=True)
     assert filters.inside_fraction(half_out) == pytest.approx(0.5)
     assert filters.cut_by_border(half_out.as_tuple(), 200, 200, half_out, cfg)
@@ -157,7 +158,7 @@ def test_cut_by_border():
 
 
 def test_crowded_rejects_a_crop_shared_with_a_neighbour():
-    cfg = BankConfig()
+    cfg = PoolConfig()
     box = lambda *b: calvin_scene.Box(*b, raw=b)  # noqa: E731
     # sim_mini frame 291: the blue block covers half of the pink block's box (the crop showed more blue than pink).
     pink = (53.1, 53.5, 70.9, 68.5)
@@ -186,7 +187,7 @@ def crop(obj: str, scene: str, status: str, n: int) -> Crop:
 
 
 def test_pools_ok_first_then_flagged_never_rejected():
-    bank = ObjectBank([
+    bank = ObjectPool([
         crop("red_block", "A", "ok", 1), crop("red_block", "B", "ok", 2), crop("red_block", "A", "flagged", 3),
         crop("red_block", "A", "rejected", 4), crop("drawer", "A", "flagged", 5), crop("drawer", "B", "flagged", 6),
         crop("led", "A", "rejected", 7),
@@ -196,7 +197,7 @@ def test_pools_ok_first_then_flagged_never_rejected():
     assert [c.frame_index for c in bank.pool("drawer", "B")] == [6]  # no ok crop at all: flagged ones
     assert [c.frame_index for c in bank.pool("drawer")] == [5, 6]
     assert bank.pool("led") == [] and not bank.has("led") and bank.objects == ["drawer", "red_block"]
-    draws = {bank.draw("red_block", np.random.default_rng(s)) for s in range(40)}
+    draws = {bank.draw("red_block", np.random.default_rng(s)).image for s in range(40)}
     assert draws == {bytes([1]), bytes([2])}  # never the flagged or rejected one while ok ones exist
     a = [bank.draw("red_block", np.random.default_rng(7)) for _ in range(3)]
     b = [bank.draw("red_block", np.random.default_rng(7)) for _ in range(3)]
@@ -260,9 +261,9 @@ def test_reject_rewrites_part_and_manifest(shards):
     path = shards / entry["path"]
     assert entry["sha256"] == sha256(path) and entry["bytes"] == path.stat().st_size and entry["rows"] == len(crops)
     verify(shards)  # checksums and schemas still hold
-    bank = ObjectBank.from_shards(shards)
+    bank = ObjectPool.from_shards(shards)
     assert reds[0] not in {c.crop_id for c in bank.pool("red_block")}
-    assert {bank.draw("red_block", np.random.default_rng(s)) for s in range(50)}.isdisjoint(
+    assert {bank.draw("red_block", np.random.default_rng(s)).image for s in range(50)}.isdisjoint(
         {c.image for c in crops if c.crop_id == reds[0]})
     with pytest.raises(ConfigError, match="unknown crop id 'red_block-999999-0'"):
         reject(shards, ["red_block-999999-0"])

@@ -14,9 +14,8 @@ from oe_bench.suite import open_suite
 from oe_data.config import ConvertConfig
 from oe_data.convert import convert
 from oe_data.errors import ConfigError, OEWarning
-from oe_data.instructions import oif
-from oe_data.instructions.base import BuildContext, PlanItem
-from oe_data.instructions.registry import builder
+from oe_data.subsets import oif, registry
+from oe_data.subsets.base import BuildContext, PlanItem
 from oe_data.records import Window
 from oe_data.render import TextRenderer, TextStyleConfig, backgrounds
 from oe_data.render.fonts import HELD_OUT_HANDWRITING, PLAIN_FAMILIES, TRAINING_HANDWRITING
@@ -78,7 +77,7 @@ def test_style_option_is_honoured():
 
 def test_raw_segment_is_skipped_and_registry_points_here():
     assert oif.build(item(None), np.random.default_rng(0), BuildContext(ConvertConfig())) is None
-    assert builder("oif") is oif.build
+    assert registry.get("oif").build is oif.build
 
 
 
@@ -120,7 +119,7 @@ def converted(sim_mini, tmp_path_factory):
 @pytest.fixture(scope="module")
 def hard_suite(sim_mini, tmp_path_factory):
     out = tmp_path_factory.mktemp("oif-suite") / "hard"
-    return out, build_suite(sim_mini, out, BuildConfig(level="hard", num_sequences=3, types=("oif",), allow_fallback=True))
+    return out, build_suite(sim_mini, out, BuildConfig(level="hard", num_sequences=3, subsets=("oif",), allow_fallback=True))
 
 
 def test_default_conversion_draws_only_training_styles(converted):

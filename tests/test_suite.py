@@ -46,10 +46,10 @@ def write_small(path, types=("lang", "vos"), ids=(0, 3, 7), version=suite.FORMAT
 
 def test_sequences_round_trip_with_inline_images(tmp_path):
     s = open_suite(write_small(tmp_path / "s"))
-    assert s.types == ("lang", "vos") and s.level == "base"
+    assert s.subsets == ("lang", "vos") and s.level == "base"
     assert s.num_sequences() == 6 and s.num_sequences("vos") == 3 and s.sequence_ids("lang") == [0, 3, 7]
     rows = list(s.sequences("vos"))
-    assert [r.sequence_id for r in rows] == [0, 3, 7] and all(r.type == "vos" for r in rows)
+    assert [r.sequence_id for r in rows] == [0, 3, 7] and all(r.subset == "vos" for r in rows)
     r = s.sequence(3, "vos")
     expected = _sequence(3, "vos")
     assert r.initial_state == expected.initial_state and list(r.initial_state) == list(expected.initial_state)
@@ -63,7 +63,7 @@ def test_sequences_round_trip_with_inline_images(tmp_path):
     assert pixels.shape == (12, 20, 3) and tuple(pixels[5, 5]) == (200, 0, 0) and tuple(pixels[0, 0]) == (1, 2, 3)
     assert all(seg.frame is None for seg in sub.instruction)
     # Every type, in manifest order, when no type is given.
-    assert [(q.type, q.sequence_id) for q in s.sequences()][:4] == [("lang", 0), ("lang", 3), ("lang", 7), ("vos", 0)]
+    assert [(q.subset, q.sequence_id) for q in s.sequences()][:4] == [("lang", 0), ("lang", 3), ("lang", 7), ("vos", 0)]
 
 
 def test_writer_streams_batches_and_is_deterministic(tmp_path):
@@ -108,7 +108,7 @@ def test_reader_refuses_what_is_not_a_complete_suite(tmp_path):
 
     with pytest.raises(SuiteError, match="no sequence 5"):
         open_suite(tmp_path / "v").sequence(5, "lang")
-    with pytest.raises(SuiteError, match="no type 'oif'"):
+    with pytest.raises(SuiteError, match="no subset 'oif'"):
         list(open_suite(tmp_path / "v").sequences("oif"))
 
 

@@ -7,9 +7,10 @@ import pytest
 
 from oe_data import images, layout
 from oe_data.config import ConvertConfig
-from oe_data.instructions import vos
-from oe_data.instructions.base import BuildContext, PlanItem
-from oe_data.objects.bank import Crop, ObjectBank
+from oe_data.objects.bank import Crop
+from oe_data.objects.pool import ObjectPool
+from oe_data.subsets import vos
+from oe_data.subsets.base import BuildContext, PlanItem
 from oe_data.records import Window
 
 
@@ -17,7 +18,7 @@ def crop(obj: str, scene: str, n: int) -> Crop:
     return Crop(f"{obj}-{n:06d}-0", obj, n, scene, (0.0, 0.0, 9.0, 9.0), f"{obj}@{scene}#{n}".encode(), "scene-state", 1.0, "ok")
 
 
-BANK = ObjectBank([crop("red_block", "A", 1), crop("red_block", "B", 2), crop("drawer", "B", 3), crop("drawer", "B", 4)])
+BANK = ObjectPool([crop("red_block", "A", 1), crop("red_block", "B", 2), crop("drawer", "B", 3), crop("drawer", "B", 4)])
 
 
 def item(text: str, scene: str = "A") -> PlanItem:
@@ -88,7 +89,7 @@ def test_convert_writes_vos_samples(converted):
     out, manifest = converted
     ds = ShardSet(out)
     assert manifest["counts"]["samples"]["vos"] == 12 and manifest["counts"]["skipped"]["vos"] == 0
-    bank = ObjectBank.from_table(ds.objects)
+    bank = ObjectPool.from_table(ds.objects)
     vocab = load_vocabulary()
     n_images = 0
     for s in ds.iter_samples("vos"):

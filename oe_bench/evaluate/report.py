@@ -10,36 +10,37 @@ from typing import Mapping, Sequence
 from oe_bench.evaluate.rollout import HORIZON, SequenceResult, sequence_order
 from oe_bench.evaluate.stats import summarize
 from oe_data.shards.files import atomic
+from oe_data.subsets import registry
 
 REPORT_FORMAT = "oe-bench-eval/1"
 RESULTS_JSON = "results.json"
 RESULTS_MD = "results.md"
 RESULTS_PNG = "results.png"
-TYPE_NAMES = {"lang": "Lang", "vos": "VOS", "oif": "OIF", "vgr": "VGR", "vdl": "VDL"}
 
 
-def display(type_: str) -> str:
-    return TYPE_NAMES.get(type_, type_)
+def display(subset: str) -> str:
+    """The name a report shows for a subset (Subset.display; the name itself for one not registered)."""
+    return registry.get(subset).display if subset in registry.names() else subset
 
 
-def build_report(results: Sequence[SequenceResult], types: Sequence[str], meta: Mapping) -> dict:
+def build_report(results: Sequence[SequenceResult], subsets: Sequence[str], meta: Mapping) -> dict:
     """Everything the report files show; depends only on the results and meta, never on timing or scheduling."""
-    order = sequence_order(types)
+    order = sequence_order(subsets)
     ordered = sorted(results, key=lambda r: order(r.key))
-    by_type = {t: [r for r in ordered if r.type == t] for t in types}
-    summary = {t: summarize(t, rs).to_dict() for t, rs in by_type.items() if rs}
-    shown = [t for t in types if by_type[t]]
+    by_subset = {t: [r for r in ordered if r.type == t] for t in subsets}
+    summary = {t: summarize(t, rs).to_dict() for t, rs in by_subset.items() if rs}
+    shown = [t for t in subsets if by_subset[t]]
     return {"format": REPORT_FORMAT, **dict(meta), "types": shown, "summary": summary,
-            "average": cross_type_average(summary, shown), "sequences": [r.to_dict() for r in ordered]}
+            "average": cross_subset_average(summary, shown), "sequences": [r.to_dict() for r in ordered]}
 
 
-def cross_type_average(summary: Mapping, types: Sequence[str]) -> dict | None:
-    """The paper's `avg` column: mean Avg. Len over the open-ended types (lang, the control, left out), where
-    several types are evaluated; over every type when fewer than two open-ended ones are."""
-    if len(types) < 2:
+def cross_subset_average(summary: Mapping, subsets: Sequence[str]) -> dict | None:
+    """The paper's `avg` column: mean Avg. Len over the open-ended subsets (lang, the control, left out), where
+    several subsets are evaluated; over every subset when fewer than two open-ended ones are."""
+    if len(subsets) < 2:
         return None
-    over = [t for t in types if t != "lang"]
-    over = over if len(over) >= 2 else list(types)
+    over = [t for t in subsets if t != "lang"]
+    over = over if len(over) >= 2 else list(subsets)
     return {"types": over, "avg_len": sum(summary[t]["avg_len"] for t in over) / len(over)}
 
 
@@ -49,7 +50,7 @@ def _pct(x: float) -> str:
 
 def markdown(report: dict) -> str:
     cols = [f"LH-{i}" for i in range(1, HORIZON + 1)]
-    lines = ["| Instruction type | " + " | ".join(cols) + " | Avg. Len |", "|---" * (len(cols) + 2) + "|"]
+    lines = ["| Subset | " + " | ".join(cols) + " | Avg. Len |", "|---" * (len(cols) + 2) + "|"]
     for t in report["types"]:
         s = report["summary"][t]
         cells = [f"{_pct(v)}% ({_pct(lo)}–{_pct(hi)})" for v, (lo, hi) in zip(s["lh"], s["lh_ci"])]
@@ -59,7 +60,7 @@ def markdown(report: dict) -> str:
     env = report.get("env", {})
     notes = [
         "",
-        f"Sequences per type: {counts}. LH-i: share of chains completing at least i subtasks in a row "
+        f"Sequences per subset: {counts}. LH-i: share of chains completing at least i subtasks in a row "
         f"(95% Wilson interval); Avg. Len: mean completed subtasks (95% bootstrap interval).",
         f"Policy: `{report.get('policy', '?')}`. Env: {env.get('env', '?')}, rendering: **{env.get('render', '?')}**. "
         f"Protocol: {report.get('protocol', {}).get('max_steps', '?')} steps per subtask, "
@@ -76,17 +77,17 @@ def _average_table(report: dict) -> list[str]:
     avg = report.get("average")
     if not avg:
         return []
-    types = report["types"]
-    head = "| | " + " | ".join(display(t) for t in types) + " | avg |"
-    row = "| Avg. Len | " + " | ".join(f"{report['summary'][t]['avg_len']:.2f}" for t in types) + \
+    subsets = report["types"]
+    head = "| | " + " | ".join(display(t) for t in subsets) + " | avg |"
+    row = "| Avg. Len | " + " | ".join(f"{report['summary'][t]['avg_len']:.2f}" for t in subsets) + \
         f" | {avg['avg_len']:.2f} |"
     over = ", ".join(display(t) for t in avg["types"])
-    return ["", f"Avg. Len per type; avg: the mean over {over} (the paper's cross-type average).", "", head,
-            "|---" * (len(types) + 2) + "|", row]
+    return ["", f"Avg. Len per subset; avg: the mean over {over} (the paper's cross-type average).", "", head,
+            "|---" * (len(subsets) + 2) + "|", row]
 
 
 def _fallback_notes(report: dict) -> list[str]:
-    """Per type: subtasks whose instruction the suite built as a fallback (oe-bench build --allow-fallback)."""
+    """Per subset: subtasks whose instruction the suite built as a fallback (oe-bench build --allow-fallback)."""
     lines = []
     for t in report["types"]:
         fb = report["summary"][t].get("fallbacks") or {}
@@ -101,17 +102,17 @@ def _fallback_notes(report: dict) -> list[str]:
         lines.append(f"- {display(t)}: {n} of {total} subtasks are fallbacks, {m} of the {attempted} attempted "
                      f"({kinds})")
     if lines:
-        lines = ["", "Fallbacks (instructions the suite built otherwise than its type asks, see its manifest):"] + lines
+        lines = ["", "Fallbacks (instructions the suite built otherwise than its subset asks, see its manifest):"] + lines
     return lines
 
 
 def _task_table(report: dict) -> list[str]:
-    types = report["types"]
-    tasks = sorted({task for t in types for task in report["summary"][t]["tasks"]})
-    lines = ["| Task | " + " | ".join(display(t) for t in types) + " |", "|---" * (len(types) + 1) + "|"]
+    subsets = report["types"]
+    tasks = sorted({task for t in subsets for task in report["summary"][t]["tasks"]})
+    lines = ["| Task | " + " | ".join(display(t) for t in subsets) + " |", "|---" * (len(subsets) + 1) + "|"]
     for task in tasks:
         cells = []
-        for t in types:
+        for t in subsets:
             c = report["summary"][t]["tasks"].get(task)
             cells.append(f"{c['success']}/{c['total']}" if c else "–")
         lines.append(f"| {task} | " + " | ".join(cells) + " |")
@@ -119,30 +120,30 @@ def _task_table(report: dict) -> list[str]:
 
 
 def bar_plot(report: dict, path: Path) -> None:
-    """Grouped bars: LH-1..LH-5 per instruction type, Wilson intervals as error bars."""
+    """Grouped bars: LH-1..LH-5 per subset, Wilson intervals as error bars."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
 
-    types = report["types"]
+    subsets = report["types"]
     # Constrained layout keeps the legend below the axes inside the figure (tight_layout clipped it).
     fig, ax = plt.subplots(figsize=(8, 4.6), dpi=100, layout="constrained")
-    width = 0.8 / max(1, len(types))
+    width = 0.8 / max(1, len(subsets))
     x = np.arange(HORIZON)
-    for k, t in enumerate(types):
+    for k, t in enumerate(subsets):
         s = report["summary"][t]
         lh = 100 * np.array(s["lh"])
         ci = 100 * np.array(s["lh_ci"])
         err = np.clip(np.stack([lh - ci[:, 0], ci[:, 1] - lh]), 0, None)  # never negative, whatever the rounding
-        ax.bar(x + (k - (len(types) - 1) / 2) * width, lh, width, yerr=err, capsize=2,
+        ax.bar(x + (k - (len(subsets) - 1) / 2) * width, lh, width, yerr=err, capsize=2,
                label=f"{display(t)} (Avg. Len {s['avg_len']:.2f})")
     ax.set_xticks(x, [f"LH-{i}" for i in range(1, HORIZON + 1)])
     ax.set_ylabel("success rate (%)")
     ax.set_ylim(0, 105)
     ax.set_title(f"OE-CALVIN chain success (rendering: {report.get('env', {}).get('render', '?')})")
-    fig.legend(fontsize=8, loc="outside lower center", ncol=min(len(types), 3), frameon=False)
+    fig.legend(fontsize=8, loc="outside lower center", ncol=min(len(subsets), 3), frameon=False)
     ax.grid(axis="y", alpha=0.3)
     try:
         with atomic(path) as tmp:

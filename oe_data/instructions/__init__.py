@@ -1,1 +1,1 @@
-"""Instruction builders: one module per subset, each with one entry point (`build`)."""
+"""The object vocabulary that instructions are matched against (phrases.py); the subsets live in oe_data/subsets."""

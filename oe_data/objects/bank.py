@@ -1,4 +1,5 @@
-"""The VOS object bank: crops of each object, detected on a seeded sample of frames per scene, with provenance."""
+"""The VOS object bank: crops of each object, detected on a seeded sample of frames per scene, with provenance;
+read back as an oe_data.objects.pool.ObjectPool."""
 
 from __future__ import annotations
 
@@ -16,9 +17,10 @@ from oe_data.config import ConvertConfig
 from oe_data.detect.base import Detection, Detector, FrameContext
 from oe_data.detect.registry import OPEN_VOCABULARY, make_detector
 from oe_data.errors import ShardError
-from oe_data.instructions.phrases import Vocabulary, load_vocabulary
+from oe_data.instructions.phrases import load_vocabulary
 from oe_data.objects import filters
-from oe_data.objects.filters import BankConfig
+from oe_data.objects.filters import PoolConfig
+from oe_data.objects.pool import ObjectPool
 from oe_data.schema import OBJECTS
 from oe_data.shards.files import read_table, write_table
 from oe_data.sources import calvin_scene
@@ -47,6 +49,10 @@ class Crop:
         return {"crop_id": self.crop_id, "object": self.object, "frame_index": self.frame_index, "scene": self.scene,
                 "box": list(self.box), "image": self.image, "detector": self.detector, "score": self.score,
                 "status": self.status}
+
+    @property
+    def provenance(self) -> dict:
+        return {"source": "frame", "scene": self.scene, "frame": self.frame_index, "crop_id": self.crop_id}
 
     @classmethod
     def from_row(cls, row: dict) -> "Crop":
@@ -105,7 +111,7 @@ def read_frame(split, frame: int) -> dict[str, np.ndarray]:
 
 
 def judge(det: Detection, image: np.ndarray, depth: np.ndarray | None, context: FrameContext, refs: dict | None,
-          open_vocabulary: bool, cfg: BankConfig) -> tuple[str, str | None]:
+          open_vocabulary: bool, cfg: PoolConfig) -> tuple[str, str | None]:
     """(status, rejection reason) of one detection before the duplicate test."""
     h, w = image.shape[:2]
     ref = None if refs is None else refs.get(det.object)
@@ -128,7 +134,7 @@ def judge(det: Detection, image: np.ndarray, depth: np.ndarray | None, context: 
     return "ok", None
 
 
-def detect_crops(split, frames: Sequence[int], objects: Sequence[str], detector: Detector, cfg: BankConfig,
+def detect_crops(split, frames: Sequence[int], objects: Sequence[str], detector: Detector, cfg: PoolConfig,
                  kept: dict[str, list[np.ndarray]], filtered: Counter, progress=None) -> list[Crop]:
     """Crops of `objects` in `frames`; `kept` (thumbnails per object) and `filtered` carry over between calls."""
     open_vocabulary = detector.name in OPEN_VOCABULARY
@@ -164,7 +170,7 @@ def detect_crops(split, frames: Sequence[int], objects: Sequence[str], detector:
     return crops
 
 
-def build_crops(split, config: ConvertConfig, detector: Detector | None = None, cfg: BankConfig = BankConfig(),
+def build_crops(split, config: ConvertConfig, detector: Detector | None = None, cfg: PoolConfig = PoolConfig(),
                 progress: Progress | None = None) -> tuple[list[Crop], Counter]:
     """Every crop of the bank (sorted by object, scene, frame) and the count of filtered boxes per reason."""
     vocabulary = load_vocabulary(config.vocabulary)
@@ -192,7 +198,7 @@ def crops_table(crops: Iterable[Crop]) -> pa.Table:
 
 
 def build_bank(split, out: Path, config: ConvertConfig, progress: Progress | None = None,
-               detector: Detector | None = None, cfg: BankConfig = BankConfig()) -> dict[str, dict]:
+               detector: Detector | None = None, cfg: PoolConfig = PoolConfig()) -> dict[str, dict]:
     """Driver side: detect, crop and filter, write objects/part-00000.arrow; returns {rel_path: shard entry}."""
     crops, filtered = build_crops(split, config, detector, cfg, progress)
     rel = layout.objects_part(0)
@@ -228,74 +234,7 @@ def copy_bank(source: Path, out: Path) -> dict[str, dict]:
 # -- reading ----------------------------------------------------------------------------------------
 
 
-class ObjectBank:
-    """Usable crops per object: status ok first; flagged ones only where an object has no ok crop; never rejected.
-
-    A pool is the object's crops from every scene (the paper); `scene` asks for that scene's crops first.
-    """
-
-    def __init__(self, crops: Iterable[Crop], vocabulary: Vocabulary | None = None):
-        self.crops = tuple(crops)
-        self.vocabulary = vocabulary or load_vocabulary()
-        # Every crop (rejected ones too) by its PNG bytes: a VOS image segment is a crop of the bank, so its
-        # bytes say which object's pool the mention refers to.
-        self._by_image = {crop.image: crop for crop in self.crops}
-        self._by: dict[tuple[str, str], dict[str, list[Crop]]] = defaultdict(lambda: defaultdict(list))
-        for crop in self.crops:
-            if crop.status in ("ok", "flagged"):
-                self._by[(crop.object, crop.status)][crop.scene].append(crop)
-        # Every scene's crops of one (object, status), scenes in sorted order: the pool without a scene match.
-        self._every = {key: [c for s in sorted(scenes) for c in scenes[s]] for key, scenes in self._by.items()}
-
-    @classmethod
-    def from_table(cls, table: pa.Table, vocabulary: Vocabulary | None = None) -> "ObjectBank":
-        return cls((Crop.from_row(r) for r in table.to_pylist()), vocabulary)
-
-    @classmethod
-    def from_shards(cls, root: str | Path, vocabulary: Vocabulary | None = None) -> "ObjectBank":
-        """The bank of a finished shard set (after any review)."""
-        from oe_data.shards.reader import ShardSet
-
-        table = ShardSet(root).objects
-        return cls.from_table(table if table is not None else OBJECTS.empty_table(), vocabulary)
-
-    @property
-    def objects(self) -> list[str]:
-        """Objects with at least one usable crop."""
-        return sorted({obj for obj, _ in self._by})
-
-    def pool(self, obj: str, scene: str | None = None) -> list[Crop]:
-        """Crops to draw `obj` from: same-scene ok, any ok, same-scene flagged, any flagged (first non-empty)."""
-        for status in ("ok", "flagged"):
-            scenes = self._by.get((obj, status), {})
-            if scene is not None and scenes.get(scene):
-                return scenes[scene]
-            if self._every.get((obj, status)):
-                return self._every[(obj, status)]
-        return []
-
-    def crop_of(self, image: bytes) -> Crop | None:
-        """The bank crop whose PNG is `image` (any status), or None when the image is no crop of this bank."""
-        return self._by_image.get(image)
-
-    def has(self, obj: str) -> bool:
-        return bool(self.pool(obj))
-
-    def draw_crop(self, obj: str, rng: np.random.Generator, scene: str | None = None) -> Crop:
-        pool = self.pool(obj, scene)
-        if not pool:
-            raise LookupError(f"the object bank has no usable crop of '{obj}'")
-        return pool[int(rng.integers(len(pool)))]
-
-    def draw(self, obj: str, rng: np.random.Generator, scene: str | None = None) -> bytes:
-        """PNG bytes of a crop of `obj` drawn with `rng` (from `scene` when it has one)."""
-        return self.draw_crop(obj, rng, scene).image
-
-    def counts(self) -> dict[str, dict[str, int]]:
-        out: dict[str, Counter] = defaultdict(Counter)
-        for crop in self.crops:
-            out[crop.object][crop.status] += 1
-        return {obj: dict(c) for obj, c in sorted(out.items())}
+ObjectBank = ObjectPool  # the name oe_train.data imports; one class: oe_data.objects.pool.ObjectPool
 
 
 def read_objects(path: Path) -> pa.Table:
@@ -304,7 +243,7 @@ def read_objects(path: Path) -> pa.Table:
     return read_table(path)
 
 
-def load_bank(out: Path, config: ConvertConfig) -> ObjectBank:
-    """Worker side: the bank that build_bank wrote into `out` (read once per process)."""
+def load_bank(out: Path, config: ConvertConfig) -> ObjectPool:
+    """Worker side: the pool of the bank that build_bank wrote into `out` (read once per process)."""
     table = read_objects(Path(out) / layout.objects_part(0))
-    return ObjectBank.from_table(table, load_vocabulary(config.vocabulary))
+    return ObjectPool.from_table(table, load_vocabulary(config.vocabulary))

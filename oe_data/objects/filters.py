@@ -11,8 +11,9 @@ from oe_data.sources.calvin_scene import Box
 
 
 @dataclass(frozen=True)
-class BankConfig:
-    """Crop and filter settings of the object bank (pixels are static-image pixels, 200 x 200 in CALVIN)."""
+class PoolConfig:
+    """Crop and filter settings of object pools: a shard set's bank and a suite's crops (static-image pixels,
+    200 x 200 in CALVIN). A suite passes its own values where it differs, with the reason (oe_bench.assets)."""
 
     # Padding added on every side: a fraction of the box's longer side plus a constant, so a crop shows some context.
     pad_fraction: float = 0.12
@@ -43,7 +44,7 @@ class BankConfig:
     batch_size: int = 16
 
 
-def crop_bounds(box: tuple[float, float, float, float], width: int, height: int, cfg: BankConfig) -> tuple[int, int, int, int]:
+def crop_bounds(box: tuple[float, float, float, float], width: int, height: int, cfg: PoolConfig) -> tuple[int, int, int, int]:
     """Integer (x0, y0, x1, y1) of the padded box, inside the image."""
     x0, y0, x1, y1 = box
     pad = cfg.pad_fraction * max(x1 - x0, y1 - y0) + cfg.pad_pixels
@@ -51,7 +52,7 @@ def crop_bounds(box: tuple[float, float, float, float], width: int, height: int,
             int(np.ceil(min(x1 + pad, width))), int(np.ceil(min(y1 + pad, height))))
 
 
-def too_small(box: tuple[float, float, float, float], cfg: BankConfig) -> bool:
+def too_small(box: tuple[float, float, float, float], cfg: PoolConfig) -> bool:
     return min(box[2] - box[0], box[3] - box[1]) < cfg.min_side
 
 
@@ -62,7 +63,7 @@ def inside_fraction(ref: Box) -> float:
     return ref.area / raw if raw > 0 else 0.0
 
 
-def cut_by_border(box: tuple[float, float, float, float], width: int, height: int, ref: Box | None, cfg: BankConfig) -> bool:
+def cut_by_border(box: tuple[float, float, float, float], width: int, height: int, ref: Box | None, cfg: PoolConfig) -> bool:
     """Whether the object is cut by the image border (from the scene-state box when there is one)."""
     if ref is not None:
         return inside_fraction(ref) < cfg.min_inside
@@ -83,7 +84,7 @@ def occluded_fraction(depth: np.ndarray, box: tuple[float, float, float, float],
     return float(((region < near - margin) & valid).sum() / valid.sum())
 
 
-def crowded(box: tuple[float, float, float, float], obj: str, refs: dict[str, Box], cfg: BankConfig) -> bool:
+def crowded(box: tuple[float, float, float, float], obj: str, refs: dict[str, Box], cfg: PoolConfig) -> bool:
     """Whether another object of comparable size covers too much of `box` (from the scene-state boxes)."""
     x0, y0, x1, y1 = box
     area = max(x1 - x0, 0.0) * max(y1 - y0, 0.0)
@@ -100,10 +101,10 @@ def crowded(box: tuple[float, float, float, float], obj: str, refs: dict[str, Bo
     return False
 
 
-def thumbnail(crop: np.ndarray, cfg: BankConfig) -> np.ndarray:
+def thumbnail(crop: np.ndarray, cfg: PoolConfig) -> np.ndarray:
     """A small float copy of a crop, the unit of the near-duplicate test."""
     return cv2.resize(crop, (cfg.dup_size, cfg.dup_size), interpolation=cv2.INTER_AREA).astype(np.float32)
 
 
-def is_duplicate(thumb: np.ndarray, kept: list[np.ndarray], cfg: BankConfig) -> bool:
+def is_duplicate(thumb: np.ndarray, kept: list[np.ndarray], cfg: PoolConfig) -> bool:
     return any(float(np.abs(thumb - other).mean()) < cfg.dup_threshold for other in kept)

@@ -80,7 +80,7 @@ def _oif_section(config: ConvertConfig) -> dict:
     """The fonts and backgrounds OIF draws from, as installed on the driver (imported late: Matplotlib)."""
     if "oif" not in config.subsets:
         return {}
-    from oe_data.instructions.oif import describe_styles
+    from oe_data.subsets.oif import describe_styles
 
     return {"oif": describe_styles(config)}
 
