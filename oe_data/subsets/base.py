@@ -57,6 +57,7 @@ class Subset:
     name: str  # on-disk and command-line name, e.g. "vos"
     display: str  # the name a report or a sheet shows, e.g. "VOS"
     build: Builder  # conversion: a plan item -> a Sample
+    prompt: str | None = None  # the text an instruction starts with (None: the source text's own words)
     made_from: str = WINDOWS  # WINDOWS or SEGMENTS
     segments: Segmenter | None = None  # SEGMENTS: the candidates a plan draws from
     needs: tuple[str, ...] = ()  # resources (oe_data.resources.RESOURCES) prepared before any job

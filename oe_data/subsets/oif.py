@@ -50,5 +50,5 @@ def build(item: PlanItem, rng: np.random.Generator, ctx: BuildContext) -> Sample
                   provenance)
 
 
-SUBSET = Subset("oif", "OIF", build, needs=("text_renderer",), suite_row="oe_bench.rows:oif_row", suite_stream=2,
+SUBSET = Subset("oif", "OIF", build, prompt=PROMPT, needs=("text_renderer",), suite_row="oe_bench.rows:oif_row", suite_stream=2,
                 sheet_image_height=190)

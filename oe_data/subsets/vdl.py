@@ -34,4 +34,4 @@ def build(item: PlanItem, rng: np.random.Generator, ctx: BuildContext) -> Sample
     return Sample(item.sample_id, item.subset, w.task, w.text, item.start, item.end, segments)
 
 
-SUBSET = Subset("vdl", "VDL", build, suite_row="oe_bench.rows:vdl_row", suite_stream=4, sheet_image_height=74)
+SUBSET = Subset("vdl", "VDL", build, prompt=PROMPT, suite_row="oe_bench.rows:vdl_row", suite_stream=4, sheet_image_height=74)
