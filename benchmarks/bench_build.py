@@ -1,4 +1,4 @@
-"""Build time of OE-CALVIN suites: 300 sequences x 5 types, base and hard, with a per-type breakdown.
+"""Build time of OE-CALVIN suites: 300 sequences x 5 subsets, base and hard, with a per-subset breakdown.
 
     .venv/bin/python benchmarks/bench_build.py [--src ../shared/calvin_sim_mini] [--num-sequences 300] [--workers 1]
 
@@ -109,7 +109,7 @@ def timed_build(src: Path, out: Path, config: BuildConfig, workers: int) -> dict
     cpu = _cpu() - cpu0
     prepared = max([marks[k] for k in ("object images", "demo replays") if k in marks], default=t0)
     prev, per_type = prepared, {}
-    for t in config.types:
+    for t in config.subsets:
         per_type[t] = round(marks[t] - prev, 2)
         prev = marks[t]
     size = sum(f["bytes"] for f in manifest["files"])
@@ -144,7 +144,7 @@ def main() -> None:
                 config = BuildConfig(level=level, num_sequences=args.num_sequences, allow_fallback=True)
                 r = timed_build(src, tmp / f"suite-{source_name}-{level}", config, args.workers)
                 r.update(source=source_name, level=level, workers=args.workers,
-                         sequences_x_types=f"{args.num_sequences}x{len(config.types)}")
+                         sequences_x_types=f"{args.num_sequences}x{len(config.subsets)}")
                 results["builds"].append(r)
                 print(json.dumps(r), flush=True)
     print(json.dumps(results, indent=1))

@@ -22,6 +22,7 @@ from oe_data.errors import ConfigError, SourceError
 from oe_data.instructions.phrases import Vocabulary, load_vocabulary
 from oe_data.objects.pool import ObjectPool
 from oe_data.render import TextRenderer, TextStyleConfig
+from oe_data.subsets import registry
 from oe_data.sources.calvin import CalvinSplit
 
 # VOS fallbacks (objects without an image in the level's pool), tried in this order with --allow-fallback.
@@ -103,7 +104,9 @@ def prepare(src: Path, splits: dict[str, CalvinSplit], config: BuildConfig, plan
     optional = {t for t in vgr_tasks if goals.placement(t) is None} if kit.sim is not None else set()
     required = {t for s in plan.get("vdl", []) for t in s.tasks} | (vgr_tasks - optional)
     missing_tasks = _prepare_demos(kit, sorted(required), sorted(optional - required))
-    objects = sorted({o for s in plan.get("vos", []) for t in s.tasks for o in _objects_of(kit.vocabulary, t)})
+    # The objects of every chain whose subset draws from the object pool (Subset.needs, as in conversion).
+    objects = sorted({o for subset, chains in plan.items() if "objects" in registry.get(subset).needs
+                      for s in chains for t in s.tasks for o in _objects_of(kit.vocabulary, t)})
     missing_objects: list[str] = []
     if objects or config.object_images is not None:  # a given folder is checked even when VOS is not built
         if progress is not None:
@@ -122,7 +125,7 @@ def prepare(src: Path, splits: dict[str, CalvinSplit], config: BuildConfig, plan
                           f"pass --allow-fallback to use the documented fallbacks", src)
     if kit.sim is not None and level.replay_demos and "vdl" in plan:
         kit.replays = _replay_drawn(kit, plan["vdl"], progress)
-    if "oif" in plan:
+    if any("text_renderer" in registry.get(subset).needs for subset in plan):
         kit.renderer = TextRenderer(TextStyleConfig(style=level.text_style))
     return kit
 

@@ -313,7 +313,7 @@ def test_cli_builds_shows_and_reports(sim_mini, built, tmp_path):
     res = _cli("build", sim_mini, "--out", tmp_path / "s", "--num-sequences", 2, "--subsets", "lang,oif")
     assert res.exit_code == 0, res.output
     assert "base suite: lang 2, oif 2 sequences" in res.output
-    again = _cli("build", sim_mini, "--out", tmp_path / "s", "--num-sequences", 2, "--types", "lang")
+    again = _cli("build", sim_mini, "--out", tmp_path / "s", "--num-sequences", 2, "--subsets", "lang")
     assert again.exit_code == 2 and "--overwrite" in again.stderr
 
 

@@ -285,7 +285,7 @@ def test_read_only_output_for_every_writing_command(shards, tmp_path):
             (data_app, ("convert", VAL, "--out", ro / "out", "--subsets", "lang")),
             (data_app, ("preview", shards, "--out", ro / "p.png", "--subset", "lang")),
             (data_app, ("objects", "review", shards, "--out", ro / "sheet.png")),
-            (bench_app, ("build", FIXTURE, "--out", ro / "suite", "--num-sequences", "1", "--types", "lang")),
+            (bench_app, ("build", FIXTURE, "--out", ro / "suite", "--num-sequences", "1", "--subsets", "lang")),
             (train_app, (shards, "--out", ro / "run", "--max-steps", "1")),
         ]
         for app, args in cases:
@@ -317,7 +317,7 @@ def test_disk_full_during_convert(tmp_path):
 def test_disk_full_during_build_and_train(shards, tmp_path):
     with small_disk(tmp_path / "disk", "1m", full=True) as disk:
         for app, args, out in [
-            (bench_app, ("build", FIXTURE, "--out", disk / "suite", "--num-sequences", "1", "--types", "lang",
+            (bench_app, ("build", FIXTURE, "--out", disk / "suite", "--num-sequences", "1", "--subsets", "lang",
                          "--crop-frames", "1", "--allow-fallback"), disk / "suite"),
             (train_app, (shards, "--out", disk / "run", "--max-steps", "1", "--subsets", "lang=1"), disk / "run"),
         ]:
@@ -329,7 +329,7 @@ def test_disk_full_during_build_and_train(shards, tmp_path):
 
 def test_build_over_a_suite_with_a_folder_in_sequences(tmp_path):
     suite = tmp_path / "suite"
-    args = ("build", FIXTURE, "--out", suite, "--num-sequences", "1", "--types", "lang", "--crop-frames", "1",
+    args = ("build", FIXTURE, "--out", suite, "--num-sequences", "1", "--subsets", "lang", "--crop-frames", "1",
             "--allow-fallback")
     assert cli(bench_app, *args).exit_code == 0
     mine = suite / "sequences" / "mine"

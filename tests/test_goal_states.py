@@ -34,7 +34,7 @@ def sim(sim_mini):
 def vgr_suites(sim_mini, tmp_path_factory):
     root = tmp_path_factory.mktemp("vgr")
     for level in ("base", "hard"):
-        build_suite(sim_mini, root / level, BuildConfig(level=level, num_sequences=N, types=("vgr",),
+        build_suite(sim_mini, root / level, BuildConfig(level=level, num_sequences=N, subsets=("vgr",),
                                                         allow_fallback=True))
     return root
 
@@ -141,10 +141,10 @@ def test_states_map_onto_each_scenes_fixtures_and_slot_order():
 def test_without_calvin_env_build_says_so_and_fallback_marks_goals_approximate(sim_mini, tmp_path, monkeypatch):
     monkeypatch.setattr(kit, "sim_available", lambda: False)
     with pytest.raises(ConfigError) as err:
-        build_suite(sim_mini, tmp_path / "x", BuildConfig(num_sequences=3, types=("vgr",)))
+        build_suite(sim_mini, tmp_path / "x", BuildConfig(num_sequences=3, subsets=("vgr",)))
     line = err.value.line()
     assert "\n" not in line and "goal rendering needs calvin_env" in line and "--allow-fallback" in line
-    build_suite(sim_mini, tmp_path / "y", BuildConfig(num_sequences=3, types=("lang", "vgr"), allow_fallback=True))
+    build_suite(sim_mini, tmp_path / "y", BuildConfig(num_sequences=3, subsets=("lang", "vgr"), allow_fallback=True))
     s = open_suite(tmp_path / "y")
     approximate = 0
     for r in s.sequences("vgr"):
@@ -155,4 +155,4 @@ def test_without_calvin_env_build_says_so_and_fallback_marks_goals_approximate(s
                 approximate += 1
     assert approximate and suite_info(s)["approximate_goals"] == {"vgr": approximate}
     # lang needs no simulator at all.
-    build_suite(sim_mini, tmp_path / "z", BuildConfig(num_sequences=2, types=("lang",)))
+    build_suite(sim_mini, tmp_path / "z", BuildConfig(num_sequences=2, subsets=("lang",)))

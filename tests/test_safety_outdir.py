@@ -24,7 +24,7 @@ from tests.factories import make_split
 from tests.safety import nothing_complete, one_line, run, snapshot
 
 ROOT = Path(__file__).resolve().parents[1]
-BUILD = ("--num-sequences", 2, "--types", "lang")
+BUILD = ("--num-sequences", 2, "--subsets", "lang")
 
 
 @pytest.fixture(scope="module")
@@ -57,7 +57,7 @@ def test_overwrite_keeps_user_files_and_subfolders(sim_mini, tmp_path):
     (out / "sequences" / "sub").mkdir()
     (out / "sequences" / "sub" / "notes.txt").write_text("keep me")
     old_lang = (out / "sequences" / "lang.arrow").read_bytes()
-    res = run("bench", "build", sim_mini, "--out", out, "--overwrite", "--num-sequences", 3, "--types", "lang")
+    res = run("bench", "build", sim_mini, "--out", out, "--overwrite", "--num-sequences", 3, "--subsets", "lang")
     assert res.exit_code == 0, res.stderr
     assert (out / "sequences" / "mine.arrow").read_bytes() == b"the user's own file"
     assert (out / "sequences" / "sub" / "notes.txt").read_text() == "keep me"
@@ -78,7 +78,7 @@ def test_build_refuses_a_foreign_folder(sim_mini, tmp_path):
 def test_killed_build_leaves_nothing_complete_and_does_not_block_the_rerun(sim_mini, tmp_path):
     out = tmp_path / "suite"
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    args = ["build", str(sim_mini), "--out", str(out), "--num-sequences", "40", "--types", "oif"]
+    args = ["build", str(sim_mini), "--out", str(out), "--num-sequences", "40", "--subsets", "oif"]
     proc = subprocess.Popen([sys.executable, "-c", "from cli.bench import main; main()", *args], env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 120
