@@ -286,3 +286,34 @@ def test_cli_review_and_reject(shards, tmp_path):
     assert len(lines) == 1 and "unknown crop id 'nope-000001-0'" in lines[0]
     result = runner.invoke(objects_app, ["review", str(tmp_path / "not_shards"), "--out", str(sheet)])
     assert result.exit_code == 2
+
+
+def test_one_pool_config_and_the_suite_differs_only_where_it_says():
+    from dataclasses import asdict
+
+    from oe_bench.assets import SUITE_OCCLUSION, SUITE_POOL
+
+    bank = asdict(PoolConfig())
+    changed = lambda cfg: {k for k, v in asdict(cfg).items() if bank[k] != v}  # noqa: E731
+    assert SUITE_POOL.min_inside == 0.7 and changed(SUITE_POOL) == set()  # the light bulb needs <= 0.75
+    assert changed(SUITE_OCCLUSION) == {"max_occlusion", "occlusion_margin"}
+    assert SUITE_OCCLUSION.max_occlusion < PoolConfig().max_occlusion
+
+
+def test_the_pool_serves_suite_images_as_it_serves_bank_crops():
+    from oe_bench.assets import ObjectImage
+
+    def image(obj, n, scene=None):
+        return ObjectImage(obj, np.full((4, 4, 3), n, np.uint8), None,
+                           {"source": "folder" if scene is None else "frame", "n": n, **({"scene": scene} if scene else {})})
+
+    user = ObjectPool([image("red_block", 1), image("red_block", 2)])
+    crops = ObjectPool([image("red_block", 3, "calvin_scene_A"), image("drawer", 4, "calvin_scene_B")])
+    merged = user.merged(crops, ["drawer"])  # the folder covers red_block; drawer comes from the crops
+    assert [i.provenance["n"] for i in merged.items("red_block")] == [1, 2] and merged.objects == ["drawer", "red_block"]
+    assert merged.draw("drawer", np.random.default_rng(0)).provenance["n"] == 4
+    assert {merged.draw("red_block", np.random.default_rng(s)).provenance["n"] for s in range(30)} == {1, 2}
+    summary = merged.summary()
+    assert summary["drawer"]["scenes"] == ["calvin_scene_B"] and summary["red_block"]["source"] == "folder"
+    assert crops.draw("red_block", np.random.default_rng(0), "calvin_scene_B").provenance["n"] == 3  # no B crop: any
+    assert merged.crop_of(b"no such png") is None
