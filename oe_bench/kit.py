@@ -20,7 +20,9 @@ from oe_bench.tasks import EVAL_SENTENCES
 from oe_data import images
 from oe_data.errors import ConfigError, SourceError
 from oe_data.instructions.phrases import Vocabulary, load_vocabulary
+from oe_data.objects.pool import ObjectPool
 from oe_data.render import TextRenderer, TextStyleConfig
+from oe_data.subsets import registry
 from oe_data.sources.calvin import CalvinSplit
 
 # VOS fallbacks (objects without an image in the level's pool), tried in this order with --allow-fallback.
@@ -39,8 +41,8 @@ class Kit:
     splits: dict[str, CalvinSplit]
     vocabulary: Vocabulary
     demos: dict[str, Resolved] = field(default_factory=dict)
-    pool: assets.ObjectPool | None = None
-    fallback_pool: assets.ObjectPool | None = None
+    pool: ObjectPool | None = None
+    fallback_pool: ObjectPool | None = None
     object_fallback: dict[str, str] = field(default_factory=dict)  # object -> OBJECT_FALLBACKS key
     renderer: TextRenderer | None = None
     filtered: Counter = field(default_factory=Counter)  # crop candidates dropped, by reason (manifest)
@@ -102,7 +104,9 @@ def prepare(src: Path, splits: dict[str, CalvinSplit], config: BuildConfig, plan
     optional = {t for t in vgr_tasks if goals.placement(t) is None} if kit.sim is not None else set()
     required = {t for s in plan.get("vdl", []) for t in s.tasks} | (vgr_tasks - optional)
     missing_tasks = _prepare_demos(kit, sorted(required), sorted(optional - required))
-    objects = sorted({o for s in plan.get("vos", []) for t in s.tasks for o in _objects_of(kit.vocabulary, t)})
+    # The objects of every chain whose subset draws from the object pool (Subset.needs, as in conversion).
+    objects = sorted({o for subset, chains in plan.items() if "objects" in registry.get(subset).needs
+                      for s in chains for t in s.tasks for o in _objects_of(kit.vocabulary, t)})
     missing_objects: list[str] = []
     if objects or config.object_images is not None:  # a given folder is checked even when VOS is not built
         if progress is not None:
@@ -121,7 +125,7 @@ def prepare(src: Path, splits: dict[str, CalvinSplit], config: BuildConfig, plan
                           f"pass --allow-fallback to use the documented fallbacks", src)
     if kit.sim is not None and level.replay_demos and "vdl" in plan:
         kit.replays = _replay_drawn(kit, plan["vdl"], progress)
-    if "oif" in plan:
+    if any("text_renderer" in registry.get(subset).needs for subset in plan):
         kit.renderer = TextRenderer(TextStyleConfig(style=level.text_style))
     return kit
 
@@ -166,12 +170,11 @@ def _replay_drawn(kit: Kit, chains: list[EvalSequence], progress) -> dict[str, R
 def _prepare_objects(kit: Kit, objects: list[str]) -> list[str]:
     """Fill kit.pool (and the fallback pool); returns the objects without any image (only without --allow-fallback)."""
     config, level, splits = kit.config, kit.level, kit.splits
-    pool_cfg = assets.PoolConfig(frames_per_scene=config.crop_frames)
     crop_splits = [splits[n] for n in level.crop_splits if n in splits]
-    def default_pool(wanted: list[str]) -> assets.ObjectPool:
+    def default_pool(wanted: list[str]) -> ObjectPool:
         if kit.sim is not None and level.render_objects:
             return render_pool(kit.sim, level.render_scenes, wanted, config.seed)
-        pool, dropped = assets.crop_pool(crop_splits, level.scenes, wanted, config.seed, pool_cfg)
+        pool, dropped = assets.crop_pool(crop_splits, level.scenes, wanted, config.seed, config.crop_frames)
         kit.filtered.update(dropped)
         return pool
 
@@ -179,7 +182,7 @@ def _prepare_objects(kit: Kit, objects: list[str]) -> list[str]:
         kit.pool = assets.folder_pool(config.object_images, vos_objects(kit.vocabulary))
         lacking = [o for o in objects if not kit.pool.has(o)]
         if lacking:  # a user folder need not cover every object: the others come from the level's default images
-            kit.pool = _merge_pools(kit.pool, default_pool(lacking), lacking)
+            kit.pool = kit.pool.merged(default_pool(lacking), lacking)
     elif objects:
         kit.pool = default_pool(objects)
     lacking = [o for o in objects if not kit.pool.has(o)]
@@ -189,7 +192,7 @@ def _prepare_objects(kit: Kit, objects: list[str]) -> list[str]:
     if level.object_scene_fallback:
         other_scenes = sorted({s for sp in splits.values() for s in sp.scenes} - set(level.scenes))
     kit.fallback_pool, _ = assets.crop_pool([splits[n] for n in sorted(splits)], other_scenes, lacking,
-                                            config.seed, pool_cfg)
+                                            config.seed, config.crop_frames)
     for obj in lacking:
         kit.object_fallback[obj] = "other-scene" if kit.fallback_pool.has(obj) else "text"
     return []
@@ -198,11 +201,6 @@ def _prepare_objects(kit: Kit, objects: list[str]) -> list[str]:
 def vos_objects(vocabulary: Vocabulary) -> list[str]:
     """Every object an evaluation sentence names (what a VOS image can show)."""
     return sorted({o for task in EVAL_SENTENCES for o in _objects_of(vocabulary, task)})
-
-
-def _merge_pools(first: assets.ObjectPool, second: assets.ObjectPool, objects: list[str]) -> assets.ObjectPool:
-    items = [i for o in first.objects for i in first.items(o)] + [i for o in objects for i in second.items(o)]
-    return assets.ObjectPool(items)
 
 
 def draw_window(kit: Kit, task: str, rng: np.random.Generator) -> tuple[Demo | None, dict]:
