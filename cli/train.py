@@ -81,7 +81,8 @@ def train(values: Values = None, debug: bool = typer.Option(False, help="Show tr
 
 
 def _metrics(r: dict) -> str:
-    return f"acc {r['action_token_acc']:.3f}, L1 {r['l1']:.4f}, gripper {r['gripper_acc']:.3f}"
+    gripper = "" if r["gripper_acc"] is None else f", gripper {r['gripper_acc']:.3f}"
+    return f"acc {r['action_token_acc']:.3f}, L1 {r['l1']:.4f}{gripper}"
 
 
 def _verdict(r: dict) -> str:

@@ -10,37 +10,41 @@ from typing import Sequence
 import numpy as np
 
 from oe_data.errors import ConfigError
+from oe_train.spec import CALVIN_ACTION, CALVIN_ACTION_DIM, binary_dims as detect_binary_dims
 
 N_BINS = 256
-ACTION_DIM = 7
-GRIPPER_DIM = 6  # CALVIN's gripper command: -1 close, +1 open
+CALVIN_GRIPPER = (6,)  # CALVIN's rel_actions gripper command: -1 close, +1 open
 
 
 @dataclass(frozen=True)
 class ActionTokenizer:
     """Maps (..., dim) actions to (..., dim) token ids and back; decode(encode(a)) == a up to half a bin."""
 
-    # Per-dimension range mapped onto [-1, 1] before binning (from the manifest's stats, or the unit range).
+    # Per-dimension range mapped onto [-1, 1] before binning (from the manifest's stats or declared bounds).
     low: tuple[float, ...]
     high: tuple[float, ...]
     # Token id of each bin (len == n_bins): the least-used ids of the vocabulary or newly added tokens.
     token_ids: tuple[int, ...]
     n_bins: int = N_BINS
-    # Dimensions decoded to exactly -1/+1 by sign (a binary gripper command has no in-between values).
-    binary_dims: tuple[int, ...] = (GRIPPER_DIM,)
-    # Where the range came from, kept for the record: "stats:<key>" or "unit".
-    source: str = "unit"
+    # Dimensions that take only their range's two ends (a binary gripper command): decoded to exactly low or high.
+    binary_dims: tuple[int, ...] = ()
+    # Where the range came from, kept for the record: "stats:<key>" or "bounds".
+    source: str = "bounds"
+    # The frames vector these actions are (the manifest's source.action); checkpoints before it: CALVIN's.
+    action: str = CALVIN_ACTION
     # Derived once: bin -> token id, and the ids sorted (with their bins) for the inverse lookup.
     _lookup: np.ndarray = field(default=None, init=False, repr=False, compare=False)
     _order: np.ndarray = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        if len(self.low) != len(self.high):
+        if len(self.low) != len(self.high) or not self.low:
             raise ConfigError(f"action range has {len(self.low)} lows and {len(self.high)} highs")
         if len(self.token_ids) != self.n_bins:
             raise ConfigError(f"action tokenizer needs {self.n_bins} token ids, got {len(self.token_ids)}")
         if len(set(self.token_ids)) != self.n_bins:
             raise ConfigError("action token ids are not distinct")
+        if any(not 0 <= d < len(self.low) for d in self.binary_dims):
+            raise ConfigError(f"binary dimensions {list(self.binary_dims)} lie outside the {len(self.low)} action dims")
         lookup = np.asarray(self.token_ids, dtype=np.int64)
         object.__setattr__(self, "_lookup", lookup)
         object.__setattr__(self, "_order", np.argsort(lookup))
@@ -48,8 +52,11 @@ class ActionTokenizer:
     # -- construction ---------------------------------------------------------------------------
 
     @classmethod
-    def from_stats(cls, stats: dict, token_ids: Sequence[int], key: str = "rel_actions", **kw) -> "ActionTokenizer":
-        """Range per dimension = the converter's min/max of `key`; a constant dimension keeps [-1, 1]."""
+    def from_stats(cls, stats: dict, token_ids: Sequence[int], key: str = CALVIN_ACTION,
+                   binary_dims: Sequence[int] | None = None, **kw) -> "ActionTokenizer":
+        """Range per dimension = the converter's min/max of `key`; a constant dimension keeps [-1, 1].
+
+        Binary dimensions default to those the stats show to take only their min and max (spec.binary_dims)."""
         if key not in stats or "min" not in stats[key] or "max" not in stats[key]:
             raise ConfigError(f"manifest stats have no min/max for '{key}'")
         low = np.asarray(stats[key]["min"], dtype=np.float64)
@@ -59,13 +66,24 @@ class ActionTokenizer:
                               "reconvert the dataset with this version of oe-data")
         flat = ~(high > low)
         low[flat], high[flat] = -1.0, 1.0
+        if binary_dims is None:
+            binary_dims = detect_binary_dims(stats[key], low.tolist(), high.tolist())
         return cls(tuple(low.tolist()), tuple(high.tolist()), tuple(int(i) for i in token_ids),
-                   source=f"stats:{key}", **kw)
+                   binary_dims=tuple(binary_dims), source=f"stats:{key}", action=key, **kw)
 
     @classmethod
-    def unit(cls, token_ids: Sequence[int], dim: int = ACTION_DIM, **kw) -> "ActionTokenizer":
-        """Identity normalisation: actions already lie in [-1, 1] (CALVIN's rel_actions)."""
-        return cls((-1.0,) * dim, (1.0,) * dim, tuple(int(i) for i in token_ids), source="unit", **kw)
+    def from_bounds(cls, token_ids: Sequence[int], bounds: tuple[float, float], dim: int, key: str,
+                    binary_dims: Sequence[int] = (), **kw) -> "ActionTokenizer":
+        """The same declared range [low, high] for every dimension ([-1, 1]: the identity, CALVIN's rel_actions)."""
+        lo, hi = (float(b) for b in bounds)
+        return cls((lo,) * dim, (hi,) * dim, tuple(int(i) for i in token_ids), binary_dims=tuple(binary_dims),
+                   source="bounds", action=key, **kw)
+
+    @classmethod
+    def unit(cls, token_ids: Sequence[int], dim: int = CALVIN_ACTION_DIM, binary_dims: Sequence[int] = CALVIN_GRIPPER,
+             key: str = CALVIN_ACTION, **kw) -> "ActionTokenizer":
+        """Identity normalisation: actions already lie in [-1, 1] (the defaults: CALVIN's rel_actions)."""
+        return cls.from_bounds(token_ids, (-1.0, 1.0), dim, key, binary_dims, **kw)
 
     # -- the two inverse maps -------------------------------------------------------------------
 
@@ -109,7 +127,7 @@ class ActionTokenizer:
             raise ConfigError("token id is not an action token")
         actions = self.denormalise(-1.0 + (bins + 0.5) * self.bin_width)
         for d in self.binary_dims:
-            actions[..., d] = np.where(actions[..., d] >= 0.5 * (self.low[d] + self.high[d]), 1.0, -1.0)
+            actions[..., d] = np.where(actions[..., d] >= 0.5 * (self.low[d] + self.high[d]), self.high[d], self.low[d])
         return actions
 
     def bin_of(self, token_ids: np.ndarray) -> np.ndarray:
@@ -127,7 +145,7 @@ class ActionTokenizer:
     @classmethod
     def from_dict(cls, d: dict) -> "ActionTokenizer":
         return cls(tuple(d["low"]), tuple(d["high"]), tuple(d["token_ids"]), int(d["n_bins"]),
-                   tuple(d.get("binary_dims", ())), d.get("source", "unit"))
+                   tuple(d.get("binary_dims", ())), d.get("source", "bounds"), d.get("action", CALVIN_ACTION))
 
     def save(self, path: str | Path) -> None:
         Path(path).write_text(json.dumps(self.to_dict(), indent=1) + "\n")

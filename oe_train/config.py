@@ -16,6 +16,7 @@ MIXED_PRECISION = ("no", "bf16", "fp16")
 RESUMABLE = ("shards", "out", "resume", "num_workers", "log_every", "save_every", "keep_checkpoints", "eval_items",
              "max_steps", "epochs")
 OBJECT_IMAGES = ("draw", "fixed")
+ACTION_RANGES = ("stats", "bounds")
 
 
 @dataclass(frozen=True)
@@ -89,10 +90,15 @@ class TrainConfig:
     eval_items: int = 64  # validation items per subset for the offline metrics (0 = none)
     chunk: int = 5  # action-chunk length: steps predicted from each frame (see oe_train.data.SampleOptions)
     pad: str = "mask"  # chunk steps past the window end: mask (out of the loss) or repeat
-    observation: str = "concat"  # observation images: concat (static + gripper side by side) or separate images
+    # Observation images: concat (the cameras side by side, each at the first one's height) or separate images.
+    observation: str = "concat"
+    # Observation cameras, comma-separated, in order (e.g. rgb_static); default: every camera of the shard set, in
+    # its manifest's order (CALVIN: rgb_static,rgb_gripper). The first also shows the VDL/VGR instruction frames.
+    cameras: str | None = None
     # Action bins -> token ids: least-used (the vocabulary's tail, the paper) or added (256 new tokens).
     action_tokens: str = "least-used"
-    # Normalisation range per action dimension: stats (the manifest's min/max) or unit ([-1, 1] as is).
+    # Normalisation of the manifest's action vector onto [-1, 1] per dimension: stats (the manifest's min/max of
+    # each dimension) or bounds (the range the source declares, e.g. CALVIN's [-1, 1]: as is; "unit" is its old name).
     action_range: str = "stats"
     # Stage 1 data: MGrounding-style JSON files (images resolved against image_root or the JSON's folder).
     grounding_json: list[str] = field(default_factory=list)
@@ -125,8 +131,10 @@ class TrainConfig:
             raise ConfigError(f"unknown object images '{self.object_images}'; choose draw or fixed")
         if (self.warmup_steps or 0) < 0 or self.num_workers < 0 or self.eval_items < 0 or self.overfit < 0:
             raise ConfigError("warmup-steps, num-workers, eval-items and overfit must be >= 0")
-        if self.action_range not in ("stats", "unit"):
-            raise ConfigError(f"unknown action range '{self.action_range}'; choose stats or unit")
+        if self.action_range == "unit":  # the name of bounds when every source was CALVIN ([-1, 1])
+            self.action_range = "bounds"
+        if self.action_range not in ACTION_RANGES:
+            raise ConfigError(f"unknown action range '{self.action_range}'; choose stats or bounds")
 
     @property
     def family(self) -> str:

@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Sequence
 
 import cv2
 import numpy as np
@@ -11,8 +12,7 @@ import numpy as np
 from oe_data.errors import ConfigError
 from oe_train.action_tokenizer import ActionTokenizer
 from oe_train.prompt import Example, Part, Turn, instruction_prompt
-
-ACTION_KEY = "rel_actions"  # CALVIN's relative actions: already in [-1, 1], gripper ±1
+from oe_train.spec import CALVIN_CAMERAS, DatasetSpec, dataset_spec
 
 
 @dataclass(frozen=True)
@@ -24,11 +24,18 @@ class SampleOptions:
     # Steps past the window end: "mask" repeats the last in-window action and keeps those tokens out of the
     # loss (the model still sees a full-length chunk); "repeat" repeats it and trains on it.
     pad: str = "mask"
-    # Observation: "concat" = static and gripper views side by side in one image (gripper resized to the
-    # static height; the paper's choice, saves tokens), "separate" = two images.
+    # Observation: "concat" = the cameras' views side by side in one image (each resized to the first one's
+    # height; the paper's choice for CALVIN's static + gripper views, saves tokens), "separate" = one image each.
     observation: str = "concat"
+    # The cameras an observation shows, in order; the first also shows the instruction frames (VDL demo, VGR goal).
+    # None: every camera of the shard set (a policy from a checkpoint without them: CALVIN's static + gripper).
+    cameras: tuple[str, ...] | None = None
 
     def __post_init__(self) -> None:
+        if self.cameras is not None:
+            object.__setattr__(self, "cameras", tuple(self.cameras))  # a list when read back from JSON
+            if not self.cameras:
+                raise ConfigError("an observation needs at least one camera")
         if self.chunk < 1:
             raise ConfigError(f"action chunk must be at least 1 step, got {self.chunk}")
         if self.pad not in ("mask", "repeat"):
@@ -37,14 +44,31 @@ class SampleOptions:
             raise ConfigError(f"unknown observation layout '{self.observation}'; choose concat or separate")
 
 
-def observation_images(rgb_static: np.ndarray, rgb_gripper: np.ndarray, layout: str = "concat") -> list[np.ndarray]:
-    """The observation as the model sees it: one side-by-side image, or the two views."""
-    if layout == "separate":
-        return [rgb_static, rgb_gripper]
-    h = rgb_static.shape[0]
-    w = round(rgb_gripper.shape[1] * h / rgb_gripper.shape[0])
-    gripper = cv2.resize(rgb_gripper, (w, h), interpolation=cv2.INTER_LINEAR)
-    return [np.ascontiguousarray(np.concatenate([rgb_static, gripper], axis=1))]
+    @property
+    def observation_cameras(self) -> tuple[str, ...]:
+        """The cameras, or CALVIN's pair where none are recorded (a checkpoint from before shard-set format 3)."""
+        return self.cameras if self.cameras is not None else CALVIN_CAMERAS
+
+    def for_dataset(self, spec: DatasetSpec) -> "SampleOptions":
+        """These options with the cameras filled in from the shard set (every one) and checked against it."""
+        cameras = spec.cameras if self.cameras is None else self.cameras
+        missing = [c for c in cameras if c not in spec.cameras]
+        if missing:
+            raise ConfigError(f"camera '{missing[0]}' is not in the shard set (it has {', '.join(spec.cameras)})")
+        return replace(self, cameras=cameras)
+
+
+def observation_images(views: Sequence[np.ndarray], layout: str = "concat") -> list[np.ndarray]:
+    """The observation as the model sees it: one image of the views side by side (each resized to the first's
+    height), or the views as they are."""
+    if layout == "separate" or len(views) == 1:
+        return list(views)
+    h = views[0].shape[0]
+    resized = [views[0]]
+    for view in views[1:]:
+        w = round(view.shape[1] * h / view.shape[0])
+        resized.append(cv2.resize(view, (w, h), interpolation=cv2.INTER_LINEAR))
+    return [np.ascontiguousarray(np.concatenate(resized, axis=1))]
 
 
 def chunk_targets(actions: np.ndarray, chunk: int, pad: str) -> tuple[np.ndarray, np.ndarray]:
@@ -84,8 +108,15 @@ class ShardExamples(LazyShardSet):
     def __init__(self, path: str | Path, subsets: list[str] | None, action_tokenizer: ActionTokenizer,
                  options: SampleOptions = SampleOptions(), draws: ObjectDraws | None = None):
         self.path = Path(path)
-        self.options = options
+        self.spec = dataset_spec(self.ds.manifest, self.path)
+        try:
+            self.options = options.for_dataset(self.spec)
+        except ConfigError as exc:
+            raise ConfigError(exc.problem, self.path) from None
         self.action_tokenizer = action_tokenizer
+        if (action_tokenizer.action, action_tokenizer.dim) != (self.spec.action, self.spec.action_dim):
+            raise ConfigError(f"the actions are '{self.spec.action}' ({self.spec.action_dim} dims) here, the action "
+                              f"tokenizer's '{action_tokenizer.action}' ({action_tokenizer.dim} dims)", self.path)
         self.draws = draws
         present = self.ds.subsets
         self.subsets = list(present if subsets is None else subsets)
@@ -137,15 +168,17 @@ class ShardExamples(LazyShardSet):
     def example_at(self, subset: str, row: int, t: int, draw: int | None = None) -> Example:
         ds, opt = self.ds, self.options
         sample = ds.sample(subset, row)
-        obs_row = ds.frame_row(t, ("rgb_static", "rgb_gripper"))
-        statics = {t: ds.decode_image(obs_row["rgb_static"])}
+        cameras = opt.cameras
+        obs_row = ds.frame_row(t, cameras)
+        views = [ds.decode_image(obs_row[c]) for c in cameras]
+        firsts = {t: views[0]}  # the first camera's view of each frame the example shows
 
-        def static(frame: int) -> np.ndarray:
-            if frame not in statics:
-                statics[frame] = ds.decode_image(ds.frame_row(frame, ("rgb_static",))["rgb_static"])
-            return statics[frame]
+        def first(frame: int) -> np.ndarray:
+            if frame not in firsts:
+                firsts[frame] = ds.decode_image(ds.frame_row(frame, cameras[:1])[cameras[0]])
+            return firsts[frame]
 
-        observation = observation_images(statics[t], ds.decode_image(obs_row["rgb_gripper"]), opt.observation)
+        observation = observation_images(views, opt.observation)
         redraw = self.draws is not None and draw is not None and self.bank is not None
         instruction: list[Part] = []
         crops: list[str] = []  # crop ids of the object images this example shows
@@ -165,9 +198,9 @@ class ShardExamples(LazyShardSet):
                 if crop is not None:
                     crops.append(crop.crop_id)
             else:
-                instruction.append(static(int(seg.frame)))
+                instruction.append(first(int(seg.frame)))
         last = min(t + opt.chunk - 1, sample.end_frame)
-        actions, keep = chunk_targets(ds.vectors(ACTION_KEY, t, last), opt.chunk, opt.pad)
+        actions, keep = chunk_targets(ds.vectors(self.action_tokenizer.action, t, last), opt.chunk, opt.pad)
         ids = self.action_tokenizer.encode(actions)
         mask = np.repeat(keep[:, None], ids.shape[1], axis=1)
         turn = Turn(instruction_prompt(observation, instruction), target_ids=ids.reshape(-1), target_mask=mask.reshape(-1))

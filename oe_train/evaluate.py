@@ -1,15 +1,18 @@
-"""Offline metrics on held-out shards (teacher forced): action-token accuracy, L1 of decoded actions, gripper."""
+"""Offline metrics on held-out shards (teacher forced): action-token accuracy, L1 of decoded actions, gripper.
+
+L1 is in the dataset's units per dimension; gripper accuracy is over the binary dimensions (None without one)."""
 
 from __future__ import annotations
 
 import json
 from collections import defaultdict
+from functools import partial
 from pathlib import Path
 from typing import Callable, Iterable, Sequence
 
 import numpy as np
 
-from oe_train.action_tokenizer import GRIPPER_DIM, ActionTokenizer
+from oe_train.action_tokenizer import ActionTokenizer
 from oe_train.baselines import BASELINES_JSON, fit_shards, verdict
 from oe_train.prompt import Encoder, Example, collate
 from oe_train.sampling import evenly_spaced
@@ -44,7 +47,11 @@ def predict_chunks(model, batch: dict, token_ids: Sequence[int], n_tokens: int) 
 class Tally:
     """Running sums for one group (overall, a subset, a task)."""
 
-    def __init__(self, dim: int):
+    def __init__(self, action_tokenizer: ActionTokenizer):
+        dim = action_tokenizer.dim
+        self.binary = list(action_tokenizer.binary_dims)
+        # A binary dimension's state: above the middle of its range (CALVIN's gripper: > 0 is open).
+        self.middle = 0.5 * (np.asarray(action_tokenizer.low)[self.binary] + np.asarray(action_tokenizer.high)[self.binary])
         self.items = 0
         self.tokens = self.correct = 0
         self.steps = 0
@@ -60,14 +67,14 @@ class Tally:
         self.correct += int(((pred_ids == true_ids) & tok_real).sum())
         self.steps += int(real.sum())
         self.l1 += np.abs(pred_act - true_act)[real].sum(0)
-        g = GRIPPER_DIM
-        self.gripper_correct += int(((pred_act[real, g] > 0) == (true_act[real, g] > 0)).sum())
+        g = self.binary
+        self.gripper_correct += int(((pred_act[real][:, g] > self.middle) == (true_act[real][:, g] > self.middle)).sum())
 
     def result(self) -> dict:
         steps = max(self.steps, 1)
         out = {"items": self.items, "action_token_acc": self.correct / max(self.tokens, 1),
                "l1": float((self.l1 / steps).mean()), "l1_per_dim": (self.l1 / steps).round(6).tolist(),
-               "gripper_acc": self.gripper_correct / steps}
+               "gripper_acc": self.gripper_correct / (steps * len(self.binary)) if self.binary else None}
         if self.loss_tokens:
             out["loss"] = self.loss / self.loss_tokens
         return out
@@ -82,13 +89,13 @@ def evaluate(model, encoder: Encoder, action_tokenizer: ActionTokenizer, example
     """
     was_training = model.training
     model.eval()
-    dim = action_tokenizer.dim
-    overall = Tally(dim)
-    subsets: dict[str, Tally] = defaultdict(lambda: Tally(dim))
-    tasks: dict[str, dict[str, Tally]] = defaultdict(lambda: defaultdict(lambda: Tally(dim)))
+    dim, new = action_tokenizer.dim, partial(Tally, action_tokenizer)
+    overall = new()
+    subsets: dict[str, Tally] = defaultdict(new)
+    tasks: dict[str, dict[str, Tally]] = defaultdict(lambda: defaultdict(new))
     constants = {n: np.asarray(a, dtype=np.float64) for n, a in (baselines or {}).items()}
-    base_overall = {n: Tally(dim) for n in constants}
-    base_subsets: dict[str, dict[str, Tally]] = defaultdict(lambda: {n: Tally(dim) for n in constants})
+    base_overall = {n: new() for n in constants}
+    base_subsets: dict[str, dict[str, Tally]] = defaultdict(lambda: {n: new() for n in constants})
     pending: list[Example] = []
 
     def flush() -> None:

@@ -12,6 +12,7 @@ import numpy as np
 from oe_data.errors import ConfigError
 from oe_train.data import LazyShardSet
 from oe_train.prompt import Example, Part, Turn
+from oe_train.spec import dataset_spec
 
 IMAGE = "<image>"  # MGrounding's placeholder, one per entry of "images", in order
 GRID = 1000  # boxes are written on a 0..1000 grid relative to the image size (Qwen2-VL / MGrounding)
@@ -142,6 +143,8 @@ class BankGroundingExamples(LazyShardSet):
     def __init__(self, shard_path: str | Path, seed: int = 0):
         self.path = Path(shard_path)
         self.seed = seed
+        # The bank's boxes are in the first camera's pixels (CALVIN: rgb_static); the objects table names no camera.
+        self.camera = dataset_spec(self.ds.manifest, self.path).cameras[0]
         table = self.ds.objects
         if table is None or table.num_rows == 0:
             self.rows: list[dict] = []
@@ -160,7 +163,7 @@ class BankGroundingExamples(LazyShardSet):
         query = self.rows[i]
         peers = self._by_object[query["object"]]
         target = self.rows[peers[int(np.random.default_rng([self.seed, i]).integers(len(peers)))]]
-        frame = self.ds.decode_image(self.ds.frame_row(target["frame_index"], ("rgb_static",))["rgb_static"])
+        frame = self.ds.decode_image(self.ds.frame_row(target["frame_index"], (self.camera,))[self.camera])
         crop = self.ds.decode_image(query["image"])
         answer = box_text(tuple(target["box"]), frame.shape[1], frame.shape[0])
         prompt: list[Part] = [self.PROMPT[0], crop, self.PROMPT[1], frame]

@@ -141,10 +141,15 @@ def _save(r: _Run, step: int) -> None:
     torch.save(startup.rng_state(), tmp / checkpoint.RNG)
     checkpoint.write_json(tmp / checkpoint.TRAINER_STATE, {
         "step": step, "draws": step * r.data.per_step, "stage": s.cfg.stage, "fingerprint": s.train_set.fingerprint,
-        "prompt_style": start.encoder.format.style, "sample_options": sample_options(s.cfg).__dict__,
+        "prompt_style": start.encoder.format.style, "sample_options": _options(r).__dict__,
         "subsets": sorted(r.data.sources.counts), "config": s.cfg.to_dict()})
     checkpoint.commit(tmp, final)
     checkpoint.prune(s.run, s.cfg.keep_checkpoints)
+
+
+def _options(r: _Run):
+    """The sample options the run's examples are built with (cameras resolved against the training shards)."""
+    return r.data.shard.options if r.data.shard is not None else sample_options(r.setup.cfg, r.setup.spec)
 
 
 def _final_eval(r: _Run, step: int) -> dict:
@@ -155,7 +160,7 @@ def _final_eval(r: _Run, step: int) -> dict:
 
     s, start, cfg = r.setup, r.start, r.setup.cfg
     val = ShardExamples(s.val_path, [x for x in r.data.shard.subsets if x in oe_data.shards.open(s.val_path).subsets],
-                        start.action_tok, sample_options(cfg))
+                        start.action_tok, _options(r))
     report = evaluate(s.accelerator.unwrap_model(r.opt.model), start.encoder, start.action_tok,
                       held_out_examples(val, cfg.eval_items), batch_size=cfg.batch_size,
                       baselines=r.baselines["actions"])

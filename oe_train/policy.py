@@ -1,4 +1,4 @@
-"""Inference: OEVLAPolicy.load(run).act(observation, instruction) -> (5, 7) actions, decoding only action tokens."""
+"""Inference: OEVLAPolicy.load(run).act(observation, instruction) -> (chunk, action_dim) actions, from action tokens only."""
 
 from __future__ import annotations
 
@@ -31,7 +31,10 @@ class _OnlyActionTokens:
 
 
 class OEVLAPolicy:
-    """A trained OE-VLA model ready to act: greedy decoding restricted to the 256 action-token ids."""
+    """A trained OE-VLA model ready to act: greedy decoding restricted to the 256 action-token ids.
+
+    Its checkpoint records the action vector, its size and normalisation (action_tokenizer.json) and the cameras
+    (trainer_state.json's sample options); a checkpoint from before they were recorded is CALVIN's."""
 
     def __init__(self, loaded: models.Loaded, action_tokenizer: ActionTokenizer, options: SampleOptions,
                  prompt_style: str, device: str | None = None):
@@ -65,12 +68,23 @@ class OEVLAPolicy:
     def chunk(self) -> int:
         return self.options.chunk
 
+    @property
+    def cameras(self) -> tuple[str, ...]:
+        """The cameras an observation must hold, in the order the model was trained on."""
+        return self.options.observation_cameras
+
+    @property
+    def action_dim(self) -> int:
+        return self.action_tokenizer.dim
+
     def prompt(self, observation: dict, instruction: Sequence[Segment]) -> list:
-        for key in ("rgb_static", "rgb_gripper"):
+        views = []
+        for key in self.cameras:
             if key not in observation or np.asarray(observation[key]).ndim != 3:
-                raise ConfigError(f"observation needs '{key}' as an (H, W, 3) uint8 image")
-        obs = observation_images(np.asarray(observation["rgb_static"], np.uint8),
-                                 np.asarray(observation["rgb_gripper"], np.uint8), self.options.observation)
+                raise ConfigError(f"observation needs camera '{key}' as an (H, W, 3) uint8 image "
+                                  f"(the policy was trained on {', '.join(self.cameras)})")
+            views.append(np.asarray(observation[key], np.uint8))
+        obs = observation_images(views, self.options.observation)
         parts = []
         for seg in instruction:
             if isinstance(seg, (bytes, bytearray)):
@@ -107,7 +121,8 @@ class OEVLAPolicy:
         return self._generate([self.encoder.prompt_inputs(self.prompt(observation, instruction))])[0]
 
     def act(self, observation: dict, instruction: Sequence[Segment]) -> np.ndarray:
-        """(chunk, 7) float64 relative actions for the observation (rgb_static, rgb_gripper) and the instruction."""
+        """(chunk, action_dim) float64 actions, in the dataset's units, for the observation (camera name -> image)
+        and the instruction (text, images and encoded images in order)."""
         return self.action_tokenizer.decode(self.act_tokens(observation, instruction))
 
     def act_batch(self, observations: Sequence[dict], instructions: Sequence[Sequence[Segment]]) -> list[np.ndarray]:

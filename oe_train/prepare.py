@@ -14,6 +14,7 @@ from oe_train.config import TrainConfig
 from oe_train.data import ObjectDraws, ShardExamples, SampleOptions, parse_weights
 from oe_train.prompt import Encoder, PromptFormat
 from oe_train.sampling import evenly_spaced
+from oe_train.spec import DatasetSpec, binary_dims
 
 
 def split_roots(path: str | Path) -> tuple[Path, Path | None]:
@@ -29,15 +30,26 @@ def split_roots(path: str | Path) -> tuple[Path, Path | None]:
     return path, None
 
 
-def sample_options(cfg: TrainConfig) -> SampleOptions:
-    return SampleOptions(chunk=cfg.chunk, pad=cfg.pad, observation=cfg.observation)
+def sample_options(cfg: TrainConfig, spec: DatasetSpec) -> SampleOptions:
+    """How examples are built: the config's chunk, padding and layout, the cameras chosen from the shard set's."""
+    return SampleOptions(chunk=cfg.chunk, pad=cfg.pad, observation=cfg.observation,
+                         cameras=spec.choose_cameras(cfg.cameras))
 
 
-def make_action_tokenizer(cfg: TrainConfig, manifest: dict, token_ids: list[int]) -> ActionTokenizer:
-    if cfg.action_range == "unit":
-        return ActionTokenizer.unit(token_ids)
-    stats = manifest.get("stats") or {}
-    return ActionTokenizer.from_stats(stats, token_ids)
+def make_action_tokenizer(cfg: TrainConfig, spec: DatasetSpec, token_ids: list[int]) -> ActionTokenizer:
+    """The manifest's action vector mapped onto [-1, 1]: by its min/max (stats) or by its declared bounds."""
+    if cfg.action_range == "bounds":
+        if spec.action_bounds is None:
+            raise ConfigError(f"--action-range bounds: the shard set declares no bounds for its actions "
+                              f"'{spec.action}' (action_bounds null); use --action-range stats")
+        lo, hi = spec.action_bounds
+        dim = spec.action_dim
+        binary = binary_dims(spec.stats.get(spec.action), (lo,) * dim, (hi,) * dim)
+        return ActionTokenizer.from_bounds(token_ids, spec.action_bounds, dim, spec.action, binary)
+    tok = ActionTokenizer.from_stats(spec.stats, token_ids, spec.action)
+    if tok.dim != spec.action_dim:
+        raise ConfigError(f"manifest stats of '{spec.action}' have {tok.dim} dims, its vectors say {spec.action_dim}")
+    return tok
 
 
 def load_start_model(cfg: TrainConfig) -> models.Loaded:
@@ -57,13 +69,14 @@ class Sources:
     notes: list[str] = field(default_factory=list)
 
 
-def instruct_sources(cfg: TrainConfig, train: Path, action_tokenizer: ActionTokenizer) -> tuple[Sources, ShardExamples]:
+def instruct_sources(cfg: TrainConfig, train: Path, spec: DatasetSpec,
+                     action_tokenizer: ActionTokenizer) -> tuple[Sources, ShardExamples]:
     import oe_data.shards
 
     present = oe_data.shards.open(train).subsets
     weights = parse_weights(cfg.subsets, present)
     draws = ObjectDraws(cfg.seed, cfg.same_scene) if cfg.object_images == "draw" else None
-    shard = ShardExamples(train, list(weights), action_tokenizer, sample_options(cfg), draws)
+    shard = ShardExamples(train, list(weights), action_tokenizer, sample_options(cfg, spec), draws)
     src = Sources(weights=weights)
     for s in weights:
         src.examples[s] = partial(shard.example, s)

@@ -24,6 +24,7 @@ from oe_train.prepare import (Sources, encoder_for, grounding_sources, instruct_
                               make_action_tokenizer, split_roots)
 from oe_train.prompt import Encoder, collate
 from oe_train.sampling import ExampleDataset, MixStream, StreamSampler
+from oe_train.spec import DatasetSpec, dataset_spec
 
 if TYPE_CHECKING:
     from accelerate import Accelerator
@@ -94,6 +95,7 @@ class Setup:
     train_path: Path
     val_path: Path | None
     resume_from: Path | None
+    spec: DatasetSpec  # the training shard set's action vector and cameras
 
 
 @dataclass
@@ -155,7 +157,8 @@ def open_run(cfg: TrainConfig) -> Setup:
     cfg, resume_from = _check_run(cfg, train_set.fingerprint)
     accelerator.wait_for_everyone()  # every process checks before the main one creates the directory
     set_seed(cfg.seed)
-    return Setup(cfg, accelerator, Path(cfg.out), train_set, train_path, val_path, resume_from)
+    return Setup(cfg, accelerator, Path(cfg.out), train_set, train_path, val_path, resume_from,
+                 dataset_spec(train_set.manifest, train_path))
 
 
 def start_model(s: Setup) -> Start:
@@ -172,7 +175,7 @@ def start_model(s: Setup) -> Start:
         action_tok = None
         if cfg.stage == "instruct":
             ids = models.action_token_ids(loaded, cfg.action_tokens)
-            action_tok = make_action_tokenizer(cfg, s.train_set.manifest, ids)
+            action_tok = make_action_tokenizer(cfg, s.spec, ids)
     encoder = encoder_for(loaded, state.get("prompt_style"))
     if cfg.gradient_checkpointing:
         loaded.model.gradient_checkpointing_enable()
@@ -185,7 +188,7 @@ def make_data(s: Setup, start: Start) -> tuple[Data, TrainConfig, TrainConfig]:
 
     cfg, shard = s.cfg, None
     if cfg.stage == "instruct":
-        sources, shard = instruct_sources(cfg, s.train_path, start.action_tok)
+        sources, shard = instruct_sources(cfg, s.train_path, s.spec, start.action_tok)
     else:
         sources = grounding_sources(cfg, s.train_path)
     per_step = cfg.batch_size * cfg.grad_accum * s.accelerator.num_processes

@@ -11,7 +11,7 @@ from oe_train.action_tokenizer import N_BINS, ActionTokenizer, least_used_ids
 IDS = list(range(1000, 1000 + N_BINS))
 STATS = {"rel_actions": {"min": [-1.0, -0.72, -0.84, -0.29, -0.29, -1.0, -1.0],
                          "max": [1.0, 1.0, 0.71, 0.42, 0.6, 1.0, 1.0],
-                         "mean": [0.0] * 7, "std": [1.0] * 7}}
+                         "mean": [0.0] * 7, "std": [0.2] * 6 + [1.0]}}  # the gripper: ±1, half of each
 
 
 @pytest.fixture
@@ -67,6 +67,39 @@ def test_constant_dimension_keeps_unit_range():
     stats = {"rel_actions": {"min": [0.0] * 7, "max": [0.0] * 6 + [1.0]}}
     tok = ActionTokenizer.from_stats(stats, IDS)
     assert tok.low[:6] == (-1.0,) * 6 and tok.high[:6] == (1.0,) * 6
+
+
+@pytest.mark.parametrize("dim", [3, 12])
+def test_any_dimension_with_non_unit_stats_round_trips_in_the_datasets_units(dim, tmp_path):
+    """Actions of another size and scale (e.g. LeRobot's "action" in metres and degrees), with a 0/1 gripper."""
+    rng = np.random.default_rng(dim)
+    actions = rng.normal(rng.uniform(-30, 30, dim), rng.uniform(0.01, 20, dim), size=(4000, dim))
+    actions[:, 1] = rng.choice([0.0, 1.0], size=4000)
+    stats = {"action": {"min": actions.min(0).tolist(), "max": actions.max(0).tolist(),
+                        "mean": actions.mean(0).tolist(), "std": actions.std(0).tolist()}}
+    tok = ActionTokenizer.from_stats(stats, IDS, "action")
+    assert (tok.dim, tok.action, tok.binary_dims) == (dim, "action", (1,))
+    back = tok.decode(tok.encode(actions))
+    width = (actions.max(0) - actions.min(0)) / N_BINS  # one bin, in the dataset's units
+    continuous = [d for d in range(dim) if d != 1]
+    assert (np.abs(back - actions)[:, continuous] <= width[continuous] / 2 + 1e-9).all()
+    np.testing.assert_array_equal(back[:, 1], actions[:, 1])  # exactly 0 or 1
+    tok.save(tmp_path / "a.json")
+    again = ActionTokenizer.load(tmp_path / "a.json")
+    assert again == tok
+    np.testing.assert_array_equal(again.decode(again.encode(actions)), back)
+    with pytest.raises(ConfigError, match=f"actions have 7 dimensions, the tokenizer {dim}"):
+        tok.encode(np.zeros((1, 7)))
+
+
+def test_declared_bounds_and_a_checkpoint_from_before_the_action_was_recorded():
+    tok = ActionTokenizer.from_bounds(IDS, (0.0, 10.0), 3, "effort")
+    assert tok.low == (0.0,) * 3 and tok.high == (10.0,) * 3 and tok.binary_dims == ()
+    np.testing.assert_allclose(tok.decode(tok.encode(np.array([[0.0, 5.0, 10.0]]))), [[5 / 256, 5 + 5 / 256, 10 - 5 / 256]])
+    old = {k: v for k, v in ActionTokenizer.unit(IDS).to_dict().items() if k != "action"}
+    assert ActionTokenizer.from_dict(old).action == "rel_actions"  # every earlier checkpoint is CALVIN's
+    with pytest.raises(ConfigError, match="outside the 3 action dims"):
+        ActionTokenizer.from_bounds(IDS, (-1.0, 1.0), 3, "action", binary_dims=(6,))
 
 
 def test_save_and_load(tmp_path, tok):

@@ -44,10 +44,25 @@ def test_observation_concat_resizes_the_gripper_view():
     static[..., 0] = 255
     gripper = np.zeros((84, 84, 3), np.uint8)
     gripper[..., 2] = 255
-    (img,) = observation_images(static, gripper)
+    (img,) = observation_images([static, gripper])
     assert img.shape == (200, 400, 3) and img.dtype == np.uint8
     assert img[100, 50].tolist() == [255, 0, 0] and img[100, 350].tolist() == [0, 0, 255]
-    assert [a.shape for a in observation_images(static, gripper, "separate")] == [(200, 200, 3), (84, 84, 3)]
+    assert [a.shape for a in observation_images([static, gripper], "separate")] == [(200, 200, 3), (84, 84, 3)]
+
+
+def test_observation_concat_of_any_number_of_cameras():
+    """Each view is resized to the first one's height, keeping its aspect, and placed left to right."""
+    first = np.full((60, 80, 3), (255, 0, 0), np.uint8)
+    wide = np.full((30, 90, 3), (0, 255, 0), np.uint8)  # 2x taller -> 180 wide
+    tall = np.full((120, 40, 3), (0, 0, 255), np.uint8)  # half as tall -> 20 wide
+    (img,) = observation_images([first, wide, tall])
+    assert img.shape == (60, 80 + 180 + 20, 3)
+    assert img[30, 40].tolist() == [255, 0, 0] and img[30, 170].tolist() == [0, 255, 0]
+    assert img[30, 270].tolist() == [0, 0, 255]
+    (only,) = observation_images([wide])
+    assert only is wide  # one camera: its image as it is
+    assert [a.shape for a in observation_images([first, wide, tall], "separate")] == [(60, 80, 3), (30, 90, 3),
+                                                                                        (120, 40, 3)]
 
 
 def test_chunk_padding_masks_steps_past_the_window():
@@ -85,7 +100,7 @@ def test_lang_example_matches_the_calvin_source(examples, sim_mini):
     src = npz(sim_mini, t)
     assert obs.shape == (200, 400, 3)
     assert np.abs(obs[:, :200].astype(int) - src["rgb_static"]).mean() < 3
-    grip = observation_images(src["rgb_static"], src["rgb_gripper"])[0][:, 200:]
+    grip = observation_images([src["rgb_static"], src["rgb_gripper"]])[0][:, 200:]
     assert np.abs(obs[:, 200:].astype(int) - grip).mean() < 3
     # Prompt and target tokens.
     prompt = ex.turns[0].prompt

@@ -14,7 +14,12 @@ def load_run_policy(run_dir: str, device: str | None = None) -> "OEVLAAdapter":
         from oe_train.policy import OEVLAPolicy
     except ImportError as exc:
         raise ConfigError(f"a run directory policy needs the trainer ({exc}): pip install 'oe-vla[train]'") from None
-    return OEVLAAdapter(OEVLAPolicy.load(run_dir, device=device))
+    policy = OEVLAPolicy.load(run_dir, device=device)
+    tok = policy.action_tokenizer
+    if (tok.action, tok.dim) != ("rel_actions", 7):  # the CALVIN simulator steps on CALVIN's relative actions
+        raise ConfigError(f"the run acts in '{tok.action}' ({tok.dim} dims); the CALVIN evaluator needs a run "
+                          "trained on CALVIN's rel_actions (7)", run_dir)
+    return OEVLAAdapter(policy)
 
 
 class OEVLAAdapter:
