@@ -51,7 +51,8 @@ class Tally:
         dim = action_tokenizer.dim
         self.binary = list(action_tokenizer.binary_dims)
         # A binary dimension's state: above the middle of its range (CALVIN's gripper: > 0 is open).
-        self.middle = 0.5 * (np.asarray(action_tokenizer.low)[self.binary] + np.asarray(action_tokenizer.high)[self.binary])
+        low, high = np.asarray(action_tokenizer.low), np.asarray(action_tokenizer.high)
+        self.middle = 0.5 * (low[self.binary] + high[self.binary])
         self.items = 0
         self.tokens = self.correct = 0
         self.steps = 0
@@ -67,8 +68,8 @@ class Tally:
         self.correct += int(((pred_ids == true_ids) & tok_real).sum())
         self.steps += int(real.sum())
         self.l1 += np.abs(pred_act - true_act)[real].sum(0)
-        g = self.binary
-        self.gripper_correct += int(((pred_act[real][:, g] > self.middle) == (true_act[real][:, g] > self.middle)).sum())
+        pred, true = pred_act[real][:, self.binary], true_act[real][:, self.binary]
+        self.gripper_correct += int(((pred > self.middle) == (true > self.middle)).sum())
 
     def result(self) -> dict:
         steps = max(self.steps, 1)

@@ -1,4 +1,4 @@
-"""Inference: OEVLAPolicy.load(run).act(observation, instruction) -> (chunk, action_dim) actions, from action tokens only."""
+"""Inference: OEVLAPolicy.load(run).act(observation, instruction) -> (chunk, action_dim) actions from action tokens."""
 
 from __future__ import annotations
 

@@ -95,7 +95,8 @@ def test_any_dimension_with_non_unit_stats_round_trips_in_the_datasets_units(dim
 def test_declared_bounds_and_a_checkpoint_from_before_the_action_was_recorded():
     tok = ActionTokenizer.from_bounds(IDS, (0.0, 10.0), 3, "effort")
     assert tok.low == (0.0,) * 3 and tok.high == (10.0,) * 3 and tok.binary_dims == ()
-    np.testing.assert_allclose(tok.decode(tok.encode(np.array([[0.0, 5.0, 10.0]]))), [[5 / 256, 5 + 5 / 256, 10 - 5 / 256]])
+    half = 10 / 256 / 2  # bin centres
+    np.testing.assert_allclose(tok.decode(tok.encode(np.array([[0.0, 5.0, 10.0]]))), [[half, 5 + half, 10 - half]])
     old = {k: v for k, v in ActionTokenizer.unit(IDS).to_dict().items() if k != "action"}
     assert ActionTokenizer.from_dict(old).action == "rel_actions"  # every earlier checkpoint is CALVIN's
     with pytest.raises(ConfigError, match="outside the 3 action dims"):

@@ -177,3 +177,20 @@ def test_binary_dimensions_are_read_from_the_stats():
     assert binary_dims(entry) == (1, 2)  # a ±1 command and a 0/1 one; a constant dimension is not binary
     assert binary_dims(entry, low=[-1.0] * 4, high=[1.0] * 4) == (1,)  # the 0/1 one is not at [-1, 1]'s ends
     assert binary_dims({"min": [0.0], "max": [1.0]}) == ()  # no mean/std: nothing is assumed
+
+
+def test_calvin_keeps_its_tokenizer(generic):
+    """A CALVIN manifest (no action named): rel_actions by its min/max, the gripper (dim 6) binary; declared bounds
+    (--action-range bounds, formerly unit) are the identity on [-1, 1], as ActionTokenizer.unit."""
+    from oe_train.prepare import make_action_tokenizer
+
+    calvin = generic.parent / "calvin"
+    manifest = json.loads((calvin / "manifest.json").read_text())
+    spec = dataset_spec(manifest, calvin)
+    ids = list(range(1000, 1000 + N_BINS))
+    by_stats = make_action_tokenizer(cfg(calvin, "-", cameras=None), spec, ids)
+    stats = manifest["stats"]["rel_actions"]
+    assert (by_stats.action, by_stats.low, by_stats.high) == ("rel_actions", tuple(stats["min"]), tuple(stats["max"]))
+    assert by_stats.binary_dims == (6,)
+    for name in ("bounds", "unit"):
+        assert make_action_tokenizer(cfg(calvin, "-", action_range=name), spec, ids) == ActionTokenizer.unit(ids)
