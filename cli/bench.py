@@ -67,6 +67,8 @@ def build(
         typer.echo("objects without an image in the level's scenes: " + ", ".join(f"{o} ({how})" for o, how in objects.items()))
     if m["fallbacks"]:
         typer.echo(f"{len(m['fallbacks'])} subtask fallbacks, listed in {out / 'manifest.json'} (fallbacks)")
+    if m.get("no_simulator"):
+        typer.echo(f"without the simulator: {m['no_simulator']}")
 
 
 @app.command()

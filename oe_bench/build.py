@@ -236,6 +236,7 @@ def _manifest(src, splits, config: BuildConfig, kit: Kit, ledger: _Ledger, plan,
             "oif_styles": kit.renderer.describe() if kit.renderer is not None else None,
         },
         "fallbacks": ledger.fallbacks,
+        **({"no_simulator": kit.no_sim} if kit.no_sim else {}),  # why goals and demos come without calvin_env
         "fallback_rules": {"demos": FALLBACKS, "objects": OBJECT_FALLBACKS, "goals": GOAL_FALLBACKS},
         "conventions": {
             "instruction": "segments of text or inline image bytes (frame is always null): a suite needs no dataset",

@@ -15,10 +15,10 @@ from oe_bench.demos import Demo, DemoIndex, Resolved
 from oe_bench.object_renders import render_pool
 from oe_bench.replay import Replay, replay_fresh
 from oe_bench.sequences import EvalSequence
-from oe_bench.sim_render import NEEDS_SIM, SimRenderer, sim_available
+from oe_bench.sim_render import SimRenderer, open_renderer
 from oe_bench.tasks import EVAL_SENTENCES
 from oe_data import images
-from oe_data.errors import ConfigError, SourceError
+from oe_data.errors import SourceError
 from oe_data.instructions.phrases import Vocabulary, load_vocabulary
 from oe_data.render import TextRenderer, TextStyleConfig
 from oe_data.sources.calvin import CalvinSplit
@@ -46,6 +46,7 @@ class Kit:
     filtered: Counter = field(default_factory=Counter)  # crop candidates dropped, by reason (manifest)
     sim: SimRenderer | None = None  # calvin_env renders goal states; None: dataset-frame goals (--allow-fallback)
     replays: dict[str, Replay] | None = None  # hard VDL: Demo.key -> its replay in calvin_env
+    no_sim: str | None = None  # why a build that needs calvin_env goes without it (--allow-fallback; manifest)
 
     def __post_init__(self) -> None:
         self._frame = lru_cache(maxsize=512)(self._read_frame)
@@ -92,11 +93,7 @@ def prepare(src: Path, splits: dict[str, CalvinSplit], config: BuildConfig, plan
     level = LEVEL_SPECS[config.level]
     kit = Kit(level, config, splits, load_vocabulary())
     if "vgr" in plan or (level.replay_demos and "vdl" in plan) or (level.render_objects and "vos" in plan):
-        if sim_available():
-            kit.sim = SimRenderer(src)
-            kit.sim.check()  # fails before any row when the dataset cannot build calvin_env
-        elif not config.allow_fallback:
-            raise ConfigError(NEEDS_SIM)
+        kit.sim, kit.no_sim = open_renderer(src, config.allow_fallback)  # fails before any row without fallback
     vgr_tasks = {t for s in plan.get("vgr", []) for t in s.tasks}
     # Composed goals need a demo only for block tasks; an articulated goal takes its robot from one if there is one.
     optional = {t for t in vgr_tasks if goals.placement(t) is None} if kit.sim is not None else set()

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from oe_bench.build_config import EVAL_SCENE
-from oe_bench.evaluate.calvin import INSTALL_HINT, MERGED_CONFIG, CalvinEnv, validation_dir
+from oe_bench.evaluate.calvin import INSTALL_HINT, MERGED_CONFIG, CalvinEnv, check_merged_config, validation_dir
 from oe_data.errors import ConfigError
 
 NEEDS_SIM = ("goal rendering needs calvin_env, as do the hard level's demo replays and object renders; "
@@ -23,6 +23,24 @@ DISTANCE_SCALE = (0.85, 1.15)  # eye distance to the look-at point, times this
 def sim_available() -> bool:
     """calvin_env can be imported (it is installed separately, not from the package index)."""
     return importlib.util.find_spec("calvin_env") is not None
+
+
+def open_renderer(dataset: str | Path, allow_fallback: bool) -> tuple["SimRenderer | None", str | None]:
+    """(the dataset's renderer, None), or with --allow-fallback (None, why) where calvin_env is absent or the
+    dataset's merged config cannot build it (e.g. fixtures/calvin_tiny, drawn scenes without a robot or tasks)."""
+    if not sim_available():
+        if not allow_fallback:
+            raise ConfigError(NEEDS_SIM)
+        return None, "calvin_env is not installed"
+    sim = SimRenderer(dataset)
+    try:
+        sim.check()
+    except ConfigError as exc:
+        if not allow_fallback:
+            raise ConfigError(f"{exc.problem}; pass --allow-fallback to build without calvin_env "
+                              "(dataset-frame goals, marked approximate, and dataset demos)", exc.path) from None
+        return None, f"calvin_env cannot be built from the dataset: {exc.line()}"
+    return sim, None
 
 
 @dataclass(frozen=True)
@@ -83,6 +101,13 @@ def _own_base_cylinder(env) -> None:
     p.createMultiBody(baseVisualShapeIndex=shape, physicsClientId=env.cid)
 
 
+def _root_cause(exc: BaseException) -> str:
+    """The innermost error of hydra's nested InstantiationExceptions, as one line."""
+    while exc.__cause__ is not None:
+        exc = exc.__cause__
+    return f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}".rstrip(": ")
+
+
 class SimRenderer:
     """calvin_env envs of a dataset, one per scene, with the task oracle; renders and reads info of given states."""
 
@@ -100,8 +125,9 @@ class SimRenderer:
         self.__init__(state["dataset"])
 
     def check(self) -> None:
-        """The dataset holds the merged config calvin_env is built from (a ConfigError naming the folder if not)."""
-        validation_dir(self.dataset)
+        """The dataset holds a merged config with the sections calvin_env and its oracle are built from (a
+        ConfigError naming the file if not)."""
+        check_merged_config(self.dataset)
 
     def _conf(self):
         from omegaconf import OmegaConf
@@ -124,6 +150,7 @@ class SimRenderer:
             raise ConfigError(NEEDS_SIM)
         import calvin_env
         import hydra
+        from hydra.errors import InstantiationException
         from omegaconf import OmegaConf
 
         conf = self._conf()
@@ -139,7 +166,11 @@ class SimRenderer:
         if not p.isConnected(0):  # a placeholder client 0, so that every env here is built the same way
             _DUMMY["cid"] = p.connect(p.DIRECT)
         before = p.getNumBodies(physicsClientId=0)
-        env = hydra.utils.instantiate(conf.env, show_gui=False, use_vr=False, use_scene_info=True)
+        try:
+            env = hydra.utils.instantiate(conf.env, show_gui=False, use_vr=False, use_scene_info=True)
+        except InstantiationException as exc:  # a section calvin_env's classes cannot be built from
+            raise ConfigError(f"calvin_env cannot build scene {scene} from it ({_root_cause(exc)})",
+                              validation_dir(self.dataset) / MERGED_CONFIG) from None
         for index in reversed(range(before, p.getNumBodies(physicsClientId=0))):  # calvin_env's stray pedestal
             p.removeBody(p.getBodyUniqueId(index, physicsClientId=0), physicsClientId=0)
         _own_base_cylinder(env)

@@ -5,17 +5,18 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from oe_bench import goals, kit
+from oe_bench import goals, sim_render
 from oe_bench.build import BuildConfig, build_suite
 from oe_bench.goal_check import check_goals
 from oe_bench.initial_state import SLIDER_LEFT_OPEN, initial_env_state
-from oe_bench.sim_render import CameraMove, SimRenderer, draw_move, moved_pose, sim_available
+from oe_bench.sim_render import CameraMove, SimRenderer, draw_move, moved_pose
 from oe_bench.suite import open_suite, suite_info
 from oe_data import images
 from oe_data.errors import ConfigError
 from oe_data.sources import calvin_scene
 
-pytestmark = pytest.mark.skipif(not sim_available(), reason="calvin_env is not installed")
+# calvin_env and ../shared: skipped without them, failed instead in CI (tests/conftest.py `missing`).
+pytestmark = [pytest.mark.sim, pytest.mark.usefixtures("calvin_env_installed")]
 # The first 30 chains hold every composable goal calvin_sim_mini allows more than once: articulated tasks,
 # lift_red_block_table (lifted in the gripper) and push_blue_block_left (shifted), demos from scenes A and D.
 N = 30
@@ -139,7 +140,7 @@ def test_states_map_onto_each_scenes_fixtures_and_slot_order():
 
 
 def test_without_calvin_env_build_says_so_and_fallback_marks_goals_approximate(sim_mini, tmp_path, monkeypatch):
-    monkeypatch.setattr(kit, "sim_available", lambda: False)
+    monkeypatch.setattr(sim_render, "sim_available", lambda: False)
     with pytest.raises(ConfigError) as err:
         build_suite(sim_mini, tmp_path / "x", BuildConfig(num_sequences=3, types=("vgr",)))
     line = err.value.line()
