@@ -1,7 +1,9 @@
 """Shared test helpers: where the realistic CALVIN sample lives, the real simulator, and small factories.
 
-Tests that need ../shared or calvin_env skip without them, except where they must run: with CI=true or
-OE_REQUIRE_SIM=1 (CI has both) a missing one fails the test, and so does any skip of a test marked `sim`.
+Tests that need ../shared or calvin_env ask for them through the fixtures below, which `missing()` them: a skip
+without them, except where they must run: with CI=true or OE_REQUIRE_SIM=1 (CI has both) a missing one fails the
+test, and so does any skip of a test marked `sim` or `shared`. Tests are marked from the fixtures they use
+(`shared`: ../shared, `sim`: calvin_env), and the run ends with the count of such skips (0 in CI).
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared"
 SIM_MINI = SHARED / "calvin_sim_mini"
+FIXTURE = ROOT / "fixtures" / "calvin_tiny"  # committed: what the ordinary tests stand on
 
 
 def sim_required() -> bool:
@@ -22,20 +25,39 @@ def sim_required() -> bool:
     return os.environ.get("CI", "").lower() in ("true", "1") or os.environ.get("OE_REQUIRE_SIM") == "1"
 
 
+MISSING = "missing prerequisite: "  # how a skip by missing() starts (counted at the end of the run)
+# Fixtures that stand for a prerequisite CI has -> the marker a test using one (directly or not) gets.
+PREREQUISITES = {"sim_mini": "shared", "shared_calvin": "shared", "calvin_env_installed": "sim"}
+
+
 def missing(what: str) -> None:
     """Skip for a missing prerequisite, or fail where it must be present."""
     if sim_required():
         pytest.fail(f"{what} (required: CI=true / OE_REQUIRE_SIM=1)", pytrace=False)
-    pytest.skip(what)
+    pytest.skip(MISSING + what)
+
+
+def pytest_collection_modifyitems(items) -> None:
+    for item in items:
+        for fixture, marker in PREREQUISITES.items():
+            if fixture in item.fixturenames and item.get_closest_marker(marker) is None:
+                item.add_marker(marker)
 
 
 @pytest.hookimpl(hookwrapper=True)
 def pytest_runtest_makereport(item, call):
     outcome = yield
     report = outcome.get_result()
-    if report.skipped and sim_required() and item.get_closest_marker("sim") is not None:
+    marked = [m for m in ("sim", "shared") if item.get_closest_marker(m) is not None]
+    if report.skipped and sim_required() and (marked or MISSING in str(report.longrepr)):
         report.outcome = "failed"
-        report.longrepr = f"a `sim` test may not skip in CI: {report.longrepr}"
+        report.longrepr = f"a `{'/'.join(marked) or 'prerequisite'}` test may not skip in CI: {report.longrepr}"
+
+
+def pytest_terminal_summary(terminalreporter) -> None:
+    skipped = [r for r in terminalreporter.stats.get("skipped", []) if MISSING in str(r.longrepr)]
+    terminalreporter.write_line(f"skipped for a missing ../shared or calvin_env: {len(skipped)}"
+                                + (" (CI has both: CI=true or OE_REQUIRE_SIM=1 fails them)" if skipped else ""))
 
 
 @pytest.fixture(scope="session")
@@ -70,6 +92,18 @@ def sim_mini_shards(sim_mini, tmp_path_factory) -> Path:
 
     root = tmp_path_factory.mktemp("sim-mini-shards") / "shards"
     convert(sim_mini, root, ConvertConfig(fractions={s: 1.0 for s in SUBSETS}))
+    return root
+
+
+@pytest.fixture(scope="session")
+def fixture_shards(tmp_path_factory) -> Path:
+    """The committed fixture converted once per session with every window in every subset (training/ + validation/)."""
+    from oe_data.config import ConvertConfig
+    from oe_data.convert import convert
+    from oe_data.layout import SUBSETS
+
+    root = tmp_path_factory.mktemp("fixture-shards") / "shards"
+    convert(FIXTURE, root, ConvertConfig(fractions={s: 1.0 for s in SUBSETS}))
     return root
 
 

@@ -23,9 +23,17 @@ SUBSETS = ("lang", "vdl", "vgr", "oif")
 
 
 @pytest.fixture(scope="module")
-def shards(sim_mini, tmp_path_factory):
+def calvin_root():
+    """The CALVIN root these tests convert (the committed fixture)."""
+    from tests.conftest import FIXTURE
+
+    return FIXTURE
+
+
+@pytest.fixture(scope="module")
+def shards(calvin_root, tmp_path_factory):
     out = tmp_path_factory.mktemp("hf") / "shards"
-    convert(sim_mini / "validation", out, ConvertConfig(subsets=SUBSETS))
+    convert(calvin_root / "validation", out, ConvertConfig(subsets=SUBSETS))
     return ShardSet(out)
 
 

@@ -24,10 +24,18 @@ NS = 1_000_000_000
 
 
 @pytest.fixture(scope="module")
-def converted(sim_mini, tmp_path_factory):
+def calvin_root():
+    """The CALVIN root these tests convert (the committed fixture)."""
+    from tests.conftest import FIXTURE
+
+    return FIXTURE
+
+
+@pytest.fixture(scope="module")
+def converted(calvin_root, tmp_path_factory):
     out = tmp_path_factory.mktemp("mcap") / "shards"
     config = ConvertConfig(subsets=SUBSETS, format="both", shard_size=200)
-    convert(sim_mini / "training", out, config)
+    convert(calvin_root / "training", out, config)
     return ShardSet(out)
 
 
@@ -122,21 +130,20 @@ def test_foxglove_channels_and_times(converted):
 
 
 def test_scene_obs_blocks_named_by_colour(converted):
-    # Frames 160.. are scene A, whose block slots are pink, blue, red (not the documented red, blue, pink).
+    # Scene A's block slots are pink, blue, red (not the documented red, blue, pink).
     path = converted.root / converted.manifest["shards"]["mcap"][0]["path"]
-    _, msg = next((t, m) for t, m in _raw(path, "/scene_obs") if m["frame_index"] == 170)
-    obs = np.asarray(converted.frame_row(170)["scene_obs"])
-    assert msg["scene"] == "calvin_scene_A"
+    msg = next(m for _, m in _raw(path, "/scene_obs") if m["scene"] == "calvin_scene_A")
+    obs = np.asarray(converted.frame_row(msg["frame_index"])["scene_obs"])
     for colour, sl in block_slots("calvin_scene_A").items():
         assert [msg[f"{colour}_block_{p}"] for p in ("x", "y", "z")] == obs[sl][:3].tolist()
     assert msg["drawer"] == obs[1] and msg["lightbulb"] == obs[4]
 
 
-def test_same_input_same_bytes(sim_mini, tmp_path):
+def test_same_input_same_bytes(calvin_root, tmp_path):
     config = ConvertConfig(subsets=("lang", "vdl", "vgr"), format="mcap")
     digests = []
     for name in ("a", "b"):
-        manifest = convert(sim_mini / "validation", tmp_path / name, config)["validation"]
+        manifest = convert(calvin_root / "validation", tmp_path / name, config)["validation"]
         digests.append([(e["path"], e["sha256"]) for e in manifest["shards"]["mcap"]])
     assert digests[0] == digests[1] and digests[0]
     cols, samples, _, _ = _synthetic()

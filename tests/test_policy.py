@@ -20,8 +20,8 @@ pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="module")
-def shards(sim_mini_shards):
-    return sim_mini_shards
+def shards(fixture_shards):
+    return fixture_shards
 
 
 @pytest.fixture(scope="module")

@@ -22,9 +22,17 @@ SUBSETS = ("lang", "vdl", "vgr", "oif")
 
 
 @pytest.fixture(scope="module")
-def shards(sim_mini, tmp_path_factory):
+def calvin_root():
+    """The CALVIN root these tests convert (the committed fixture)."""
+    from tests.conftest import FIXTURE
+
+    return FIXTURE
+
+
+@pytest.fixture(scope="module")
+def shards(calvin_root, tmp_path_factory):
     out = tmp_path_factory.mktemp("preview") / "shards"
-    convert(sim_mini / "training", out, ConvertConfig(subsets=SUBSETS))
+    convert(calvin_root / "training", out, ConvertConfig(subsets=SUBSETS))
     return ShardSet(out)
 
 
@@ -106,13 +114,13 @@ def test_preview_shards_one_sheet_per_subset(shards, tmp_path):
     assert [p.name for p in every] == [f"all-{s}.png" for s in shards.subsets]
 
 
-def test_preview_source_shows_annotations(sim_mini, tmp_path):
-    (path,) = preview_source(sim_mini / "validation", tmp_path / "src.png", n=2, seed=0)
+def test_preview_source_shows_annotations(calvin_root, tmp_path):
+    (path,) = preview_source(calvin_root / "validation", tmp_path / "src.png", n=2, seed=0)
     assert _pixels(path).shape[0] == round((HEADER_IN + 2 * ROW_IN) * DPI)
     words = {w for w, _ in _ocr_words(path, 360, 1100)}
     assert {"frame", "validation", "window"} <= words
     with pytest.raises(ConfigError, match="--subset applies to shard sets"):
-        preview(sim_mini / "validation", tmp_path / "x.png", "vos")
+        preview(calvin_root / "validation", tmp_path / "x.png", "vos")
 
 
 def test_bad_input(shards, tmp_path):

@@ -22,8 +22,16 @@ IDS = list(range(512, 768))
 
 
 @pytest.fixture(scope="module")
-def shards(sim_mini_shards):
-    return sim_mini_shards
+def shards(fixture_shards):
+    return fixture_shards
+
+
+@pytest.fixture(scope="module")
+def source():
+    """The CALVIN root the shards were converted from (the committed fixture)."""
+    from tests.conftest import FIXTURE
+
+    return FIXTURE
 
 
 @pytest.fixture(scope="module")
@@ -31,8 +39,8 @@ def examples(shards):
     return ShardExamples(shards / "training", None, ActionTokenizer.unit(IDS))
 
 
-def npz(sim_mini, frame: int):
-    return np.load(sim_mini / "training" / f"episode_{frame:07d}.npz")
+def npz(source, frame: int):
+    return np.load(source / "training" / f"episode_{frame:07d}.npz")
 
 
 def images_of(example):
@@ -71,18 +79,18 @@ def test_every_subset_is_indexed(examples, shards):
         assert examples.count(s) == spans  # one item per frame t of every sample, end frame included
 
 
-def test_lang_example_matches_the_calvin_source(examples, sim_mini):
+def test_lang_example_matches_the_calvin_source(examples, source):
     row, t = examples.locate("lang", 3)
     ex = examples.example("lang", 3)
     sample = examples.ds.sample("lang", row)
     assert t == sample.start_frame + 3
     # Target: rel_actions of frames t..t+4, read without decoding any image, equal to the npz values.
-    expected = np.stack([npz(sim_mini, f)["rel_actions"] for f in range(t, t + 5)])
+    expected = np.stack([npz(source, f)["rel_actions"] for f in range(t, t + 5)])
     np.testing.assert_allclose(ex.meta["actions"], expected, rtol=0, atol=1e-12)
     assert ex.meta["action_mask"].all()
     # Observation: the static view on the left, the gripper view resized to 200 px on the right (JPEG q95).
     (obs,) = images_of(ex)
-    src = npz(sim_mini, t)
+    src = npz(source, t)
     assert obs.shape == (200, 400, 3)
     assert np.abs(obs[:, :200].astype(int) - src["rgb_static"]).mean() < 3
     grip = observation_images(src["rgb_static"], src["rgb_gripper"])[0][:, 200:]
@@ -93,18 +101,18 @@ def test_lang_example_matches_the_calvin_source(examples, sim_mini):
     np.testing.assert_array_equal(ex.turns[0].target_ids, examples.action_tokenizer.encode(expected).ravel())
 
 
-def test_window_end_is_padded_and_masked(examples, sim_mini):
+def test_window_end_is_padded_and_masked(examples, source):
     sample = examples.ds.sample("lang", 0)
     item = sample.end_frame - sample.start_frame  # t = end frame (inclusive)
     ex = examples.example("lang", item)
     assert ex.meta["t"] == sample.end_frame
     assert ex.meta["action_mask"].tolist() == [True, False, False, False, False]
-    last = npz(sim_mini, sample.end_frame)["rel_actions"]
+    last = npz(source, sample.end_frame)["rel_actions"]
     assert (ex.meta["actions"] == last).all()
     assert ex.turns[0].target_mask.reshape(5, 7)[1:].sum() == 0
 
 
-def test_vdl_example_holds_the_demo_frames_in_order(examples, sim_mini):
+def test_vdl_example_holds_the_demo_frames_in_order(examples, source):
     ex = examples.example("vdl", 0)
     sample = examples.ds.sample("vdl", 0)
     frames = sample.frames()
@@ -112,7 +120,7 @@ def test_vdl_example_holds_the_demo_frames_in_order(examples, sim_mini):
     assert len(imgs) == 1 + len(frames) == 5
     for img, f in zip(imgs[1:], frames):
         assert img.shape == (200, 200, 3)
-        assert np.abs(img.astype(int) - npz(sim_mini, f)["rgb_static"]).mean() < 3
+        assert np.abs(img.astype(int) - npz(source, f)["rgb_static"]).mean() < 3
     texts = [p for p in ex.turns[0].prompt if isinstance(p, str)]
     assert texts[2] == "perform the demonstrated actions in "
 

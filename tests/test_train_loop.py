@@ -22,8 +22,8 @@ pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="module")
-def shards(sim_mini_shards):
-    return sim_mini_shards
+def shards(fixture_shards):
+    return fixture_shards
 
 
 def cfg(shards_path, out, **kw) -> TrainConfig:
@@ -101,7 +101,11 @@ def test_root_trains_on_training_and_reports_validation(shards, tmp_path):
     assert set(report["subsets"]) == {s for s, n in val_subsets.items() if n}
     for r in report["subsets"].values():
         assert r["items"] == 2 and 0 <= r["action_token_acc"] <= 1 and len(r["l1_per_dim"]) == 7
-    assert "turn_on_led" in report["tasks"]["lang"]  # validation tasks of calvin_sim_mini
+    import oe_data.shards
+
+    val = oe_data.shards.open(shards / "validation")
+    val_tasks = {val.sample("lang", i).task for i in range(val.num_samples("lang"))}
+    assert report["tasks"]["lang"] and set(report["tasks"]["lang"]) <= val_tasks  # tasks of the validation split
     lines = checkpoint.read_metrics(run)
     assert lines[-1]["split"] == "validation" and lines[-1]["step"] == 2
     ckpt = checkpoint.latest(run)
