@@ -37,6 +37,11 @@ def missing(what: str) -> None:
     pytest.skip(MISSING + what)
 
 
+def pytest_configure(config) -> None:
+    for marker in set(PREREQUISITES.values()):  # also declared in pyproject.toml; here for any rootdir
+        config.addinivalue_line("markers", f"{marker}: needs a prerequisite CI has (tests/conftest.py PREREQUISITES)")
+
+
 def pytest_collection_modifyitems(items) -> None:
     for item in items:
         for fixture, marker in PREREQUISITES.items():
