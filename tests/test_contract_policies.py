@@ -25,17 +25,14 @@ pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="module")
-def run_dir(tmp_path_factory):
-    from oe_data.config import ConvertConfig
-    from oe_data.convert import convert
+def run_dir(fixture_shards, tmp_path_factory):
     from oe_train.config import TrainConfig
     from oe_train.loop import train
 
-    root = tmp_path_factory.mktemp("policy-contract")
-    convert(FIXTURE / "training", root / "shards", ConvertConfig(subsets=("lang", "vdl")))
-    train(TrainConfig(shards=str(root / "shards"), out=str(root / "run"), max_steps=2, batch_size=2, num_workers=0,
-                      save_every=1000, eval_items=1))
-    return root / "run"
+    out = tmp_path_factory.mktemp("policy-contract") / "run"
+    train(TrainConfig(shards=str(fixture_shards / "training"), out=str(out), max_steps=2, batch_size=2,
+                      num_workers=0, save_every=1000, eval_items=1))
+    return out
 
 
 @pytest.fixture(scope="module")

@@ -29,9 +29,17 @@ def tree_bytes(root: Path) -> dict[str, bytes]:
 
 
 @pytest.fixture(scope="module")
-def mini_shards(sim_mini, tmp_path_factory):
+def calvin_root():
+    """The CALVIN root these tests convert (the committed fixture)."""
+    from tests.conftest import FIXTURE
+
+    return FIXTURE
+
+
+@pytest.fixture(scope="module")
+def mini_shards(calvin_root, tmp_path_factory):
     out = tmp_path_factory.mktemp("shards")
-    convert(sim_mini, out, BASIC)
+    convert(calvin_root, out, BASIC)
     return out
 
 
@@ -42,8 +50,8 @@ def test_root_gives_one_complete_set_per_split(mini_shards):
         assert verify(mini_shards / name).frames == ds.manifest["counts"]["frames"]
 
 
-def test_vgr_goal_is_the_segments_last_source_frame(sim_mini, mini_shards):
-    split = CalvinSplit(sim_mini / "training")
+def test_vgr_goal_is_the_segments_last_source_frame(calvin_root, mini_shards):
+    split = CalvinSplit(calvin_root / "training")
     ds = oe_data.shards.open(mini_shards / "training")
     assert ds.num_samples("vgr") > 0
     for sample in ds.iter_samples("vgr"):
@@ -67,8 +75,8 @@ def test_vdl_references_four_uniform_frames(mini_shards):
         assert all(s.image is None for s in sample.instruction)  # references, never copies
 
 
-def test_lang_text_equals_annotation(sim_mini, mini_shards):
-    split = CalvinSplit(sim_mini / "validation")
+def test_lang_text_equals_annotation(calvin_root, mini_shards):
+    split = CalvinSplit(calvin_root / "validation")
     by_start = {(w.start, w.end): w for w in split.windows}
     ds = oe_data.shards.open(mini_shards / "validation")
     for sample in ds.iter_samples("lang"):
@@ -76,8 +84,8 @@ def test_lang_text_equals_annotation(sim_mini, mini_shards):
         assert [s.text for s in sample.instruction] == [w.text] and sample.task == w.task
 
 
-def test_frames_hold_every_window_frame_and_source_vectors(sim_mini, mini_shards):
-    split = CalvinSplit(sim_mini / "training")
+def test_frames_hold_every_window_frame_and_source_vectors(calvin_root, mini_shards):
+    split = CalvinSplit(calvin_root / "training")
     ds = oe_data.shards.open(mini_shards / "training")
     sample = ds.sample("lang", 0)
     rel = ds.vectors("rel_actions", sample.start_frame, sample.end_frame)
@@ -97,22 +105,22 @@ def test_subset_counts_follow_fraction(tmp_path):
     assert sum(m["counts"]["tasks"]["lang"].values()) == round(0.5 * n)
 
 
-def test_workers_and_reruns_give_identical_bytes(sim_mini, tmp_path):
+def test_workers_and_reruns_give_identical_bytes(calvin_root, tmp_path):
     config = ConvertConfig(subsets=("lang", "vdl", "vgr"), shard_size=100)
     outs = []
     for name, workers in (("a", 1), ("b", 1), ("c", 2)):
-        convert(sim_mini / "training", tmp_path / name, config, RunOptions(workers=workers))
+        convert(calvin_root / "training", tmp_path / name, config, RunOptions(workers=workers))
         outs.append(tree_bytes(tmp_path / name))
     assert outs[0] == outs[1] == outs[2]
     assert len([k for k in outs[0] if k.startswith("frames/")]) == 5
 
 
-def test_png_codec_is_lossless(sim_mini, tmp_path):
+def test_png_codec_is_lossless(calvin_root, tmp_path):
     config = ConvertConfig(subsets=("vgr",), image_codec="png", fractions={"vgr": 0.1})
-    convert(sim_mini / "validation", tmp_path / "png", config)
+    convert(calvin_root / "validation", tmp_path / "png", config)
     ds = oe_data.shards.open(tmp_path / "png")
     f = int(ds.frame_indices[3])
-    source = CalvinSplit(sim_mini / "validation").read(f, ("rgb_static", "rgb_gripper"))
+    source = CalvinSplit(calvin_root / "validation").read(f, ("rgb_static", "rgb_gripper"))
     np.testing.assert_array_equal(ds.frame(f).rgb_static, source["rgb_static"])
     np.testing.assert_array_equal(ds.frame(f).rgb_gripper, source["rgb_gripper"])
 
@@ -130,8 +138,8 @@ def _cli(*args: str) -> list[str]:
     return [sys.executable, "-c", "from cli.data import main; main()", *args]
 
 
-def test_killed_conversion_resumes_to_identical_bytes(sim_mini, tmp_path):
-    src = sim_mini / "training"
+def test_killed_conversion_resumes_to_identical_bytes(calvin_root, tmp_path):
+    src = calvin_root / "training"
     args = ["convert", str(src), "--subsets", "lang,vdl,vgr", "--shard-size", "15"]
     subprocess.run(_cli(*args, "--out", str(tmp_path / "clean")), check=True, capture_output=True)
     killed = tmp_path / "killed"
@@ -185,8 +193,8 @@ def test_cli_empty_folder_and_unknown_subset(tmp_path):
     assert res.returncode == 2 and "unknown subset(s) foo" in res.stderr
 
 
-def test_verify_catches_a_modified_shard(sim_mini, tmp_path):
-    convert(sim_mini / "validation", tmp_path / "v", ConvertConfig(subsets=("lang",)))
+def test_verify_catches_a_modified_shard(calvin_root, tmp_path):
+    convert(calvin_root / "validation", tmp_path / "v", ConvertConfig(subsets=("lang",)))
     part = next((tmp_path / "v" / "frames").glob("*.arrow"))
     data = bytearray(part.read_bytes())
     data[len(data) // 2] ^= 0xFF
@@ -195,18 +203,18 @@ def test_verify_catches_a_modified_shard(sim_mini, tmp_path):
     assert res.returncode == 2 and "checksum does not match" in res.stderr and "part-00000.arrow" in res.stderr
 
 
-def test_an_empty_plan_fails_before_touching_the_output(sim_mini, tmp_path):
+def test_an_empty_plan_fails_before_touching_the_output(calvin_root, tmp_path):
     from oe_data.errors import ConfigError
 
     config = ConvertConfig(subsets=("lang",), fractions={"lang": 0.0})
     with pytest.raises(ConfigError, match="the plan selects no samples"):
-        convert(sim_mini / "validation", tmp_path / "never", config)
+        convert(calvin_root / "validation", tmp_path / "never", config)
     assert not (tmp_path / "never").exists()
 
 
-def test_verify_reads_back_an_mcap_only_set(sim_mini, tmp_path):
+def test_verify_reads_back_an_mcap_only_set(calvin_root, tmp_path):
     config = ConvertConfig(subsets=("lang", "vdl"), format="mcap")
-    m = convert(sim_mini / "validation", tmp_path / "m", config)["validation"]
+    m = convert(calvin_root / "validation", tmp_path / "m", config)["validation"]
     assert not (tmp_path / "m" / "frames").exists() and m["shards"]["mcap"]
     report = verify(tmp_path / "m")
     assert report.frames == m["counts"]["frames"] and report.samples == m["counts"]["samples"]

@@ -18,9 +18,17 @@ class Crash(Exception):
     pass
 
 
-def test_resume_across_executors_and_ray_matches_local(sim_mini, tmp_path):
+@pytest.fixture(scope="module")
+def calvin_root():
+    """The CALVIN root these tests convert (the committed fixture)."""
+    from tests.conftest import FIXTURE
+
+    return FIXTURE
+
+
+def test_resume_across_executors_and_ray_matches_local(calvin_root, tmp_path):
     pytest.importorskip("ray")
-    split = CalvinSplit(sim_mini / "validation")
+    split = CalvinSplit(calvin_root / "validation")
     convert_split(split, tmp_path / "local", CONFIG)
 
     seen = []

@@ -33,8 +33,16 @@ def colour_fractions(rgb: np.ndarray) -> dict[str, float]:
 
 
 @pytest.fixture(scope="module")
-def split(sim_mini):
-    return CalvinSplit(sim_mini / "training")
+def calvin_root():
+    """The CALVIN root these tests convert (the committed fixture)."""
+    from tests.conftest import FIXTURE
+
+    return FIXTURE
+
+
+@pytest.fixture(scope="module")
+def split(calvin_root):
+    return CalvinSplit(calvin_root / "training")
 
 
 @pytest.fixture(scope="module")
@@ -81,14 +89,21 @@ def test_frames_are_a_seeded_sample_of_each_scene(split, crops):
         assert {c.frame_index for c in crops if c.scene == scene} <= set(frames)
     assert sample_frames(split, "calvin_scene_B", 24, 0) == sample_frames(split, "calvin_scene_B", 24, 0)
     assert sample_frames(split, "calvin_scene_B", 24, 0) != sample_frames(split, "calvin_scene_B", 24, 1)
-    assert sample_frames(split, "calvin_scene_B", 1000, 0) == list(range(0, 80))  # fewer frames than asked: all
+    ids = np.load(split.path / "ep_start_end_ids.npy")
+    every = [f for a, b in ids for f in range(int(a), int(b) + 1) if split.scene_of(f) == "calvin_scene_B"]
+    assert sample_frames(split, "calvin_scene_B", 1000, 0) == every  # fewer frames than asked: all
 
 
-def test_only_frames_of_the_splits_episodes(sim_mini):
-    val = CalvinSplit(sim_mini / "validation")  # ids jump from 176 to 500: no frame of the gap is ever drawn
+def test_only_frames_of_the_splits_episodes(calvin_root):
+    val = CalvinSplit(calvin_root / "validation")  # ids jump between episodes: no frame of a gap is ever drawn
+    ids = sorted((int(a), int(b)) for a, b in np.load(val.path / "ep_start_end_ids.npy"))
+    gaps = [(end, start) for (_, end), (start, _) in zip(ids, ids[1:]) if start > end + 1]
+    assert gaps
     frames = scene_frames(val, "calvin_scene_D")
-    assert len(frames) == val.num_frames and not np.any((frames > 176) & (frames < 500))
-    assert not any(176 < f < 500 for f in sample_frames(val, "calvin_scene_D", 300, 0))
+    drawn = sample_frames(val, "calvin_scene_D", 300, 0)
+    assert len(frames) == val.num_frames and len(drawn) == min(300, val.num_frames)
+    for lo, hi in gaps:
+        assert not np.any((frames > lo) & (frames < hi)) and not any(lo < f < hi for f in drawn)
 
 
 def test_block_crops_are_dominated_by_their_colour(crops):
@@ -117,7 +132,7 @@ def test_drawer_crop_lies_over_the_drawer(crops, split):
 def test_filters_removed_occluded_cut_and_duplicate_crops(bank_dir, crops, split):
     _, files = bank_dir
     filtered = files[layout.objects_part(0)]["filtered"]
-    # The arm works over these objects in sim_mini, and static objects repeat from frame to frame.
+    # The arm works over these objects in calvin_root, and static objects repeat from frame to frame.
     assert filtered["gripper"] > 0 and filtered["occluded"] > 0 and filtered["duplicate"] > 0
     cfg = BankConfig()
     for c in crops:
@@ -159,7 +174,7 @@ def test_cut_by_border():
 def test_crowded_rejects_a_crop_shared_with_a_neighbour():
     cfg = BankConfig()
     box = lambda *b: calvin_scene.Box(*b, raw=b)  # noqa: E731
-    # sim_mini frame 291: the blue block covers half of the pink block's box (the crop showed more blue than pink).
+    # calvin_root frame 291: the blue block covers half of the pink block's box (the crop showed more blue than pink).
     pink = (53.1, 53.5, 70.9, 68.5)
     refs = {"pink_block": box(*pink), "blue_block": box(61.8, 47.4, 86.4, 70.3),
             "slider": box(58.3, 19.1, 158.2, 85.6),  # much larger: not a neighbour of comparable size
@@ -218,11 +233,11 @@ def test_load_bank(bank_dir, tmp_path):
 
 
 @pytest.fixture()
-def shards(sim_mini, tmp_path):
+def shards(calvin_root, tmp_path):
     from oe_data.convert import convert
 
     out = tmp_path / "shards"
-    convert(sim_mini / "training", out, ConvertConfig(subsets=("vos",), objects_per_scene=8))
+    convert(calvin_root / "training", out, ConvertConfig(subsets=("vos",), objects_per_scene=8))
     return out
 
 

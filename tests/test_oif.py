@@ -34,6 +34,14 @@ def decode(png: bytes) -> np.ndarray:
     return cv2.cvtColor(cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
 
 
+@pytest.fixture(scope="module")
+def calvin_root():
+    """The CALVIN root these tests convert (the committed fixture)."""
+    from tests.conftest import FIXTURE
+
+    return FIXTURE
+
+
 def test_sample_fields_and_segments():
     ctx = BuildContext(ConvertConfig(oif_style="plain"))
     sample = oif.build(item(), np.random.default_rng(0), ctx)
@@ -111,16 +119,16 @@ def test_text_no_font_can_draw_skips_the_sample_with_one_warning():
 
 
 @pytest.fixture(scope="module")
-def converted(sim_mini, tmp_path_factory):
-    """sim_mini converted with the default OIF style, every window rendered."""
+def converted(calvin_root, tmp_path_factory):
+    """calvin_root converted with the default OIF style, every window rendered."""
     out = tmp_path_factory.mktemp("oif-styles") / "shards"
-    return out, convert(sim_mini, out, ConvertConfig(subsets=("oif",), fractions={"oif": 1.0}))
+    return out, convert(calvin_root, out, ConvertConfig(subsets=("oif",), fractions={"oif": 1.0}))
 
 
 @pytest.fixture(scope="module")
-def hard_suite(sim_mini, tmp_path_factory):
+def hard_suite(calvin_root, tmp_path_factory):
     out = tmp_path_factory.mktemp("oif-suite") / "hard"
-    return out, build_suite(sim_mini, out, BuildConfig(level="hard", num_sequences=3, types=("oif",), allow_fallback=True))
+    return out, build_suite(calvin_root, out, BuildConfig(level="hard", num_sequences=3, types=("oif",), allow_fallback=True))
 
 
 def test_default_conversion_draws_only_training_styles(converted):

@@ -37,6 +37,14 @@ def _workers(driver: psutil.Process, n: int, timeout: float = 60.0, settle: floa
     raise AssertionError("the pool workers did not start")
 
 
+@pytest.fixture(scope="module")
+def calvin_root():
+    """The CALVIN root these tests convert (the committed fixture)."""
+    from tests.conftest import FIXTURE
+
+    return FIXTURE
+
+
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM])
 def test_workers_die_with_their_driver(sig):
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
@@ -80,11 +88,11 @@ def test_die_with_parent_in_a_plain_child():
             proc.kill()
 
 
-def test_killed_convert_leaves_no_workers(sim_mini, tmp_path):
+def test_killed_convert_leaves_no_workers(calvin_root, tmp_path):
     """The command itself: SIGKILL `oe-data convert --workers 2` mid-run; its workers go within seconds."""
     out = tmp_path / "out"
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    args = ["convert", str(sim_mini / "training"), "--out", str(out), "--subsets", "lang,vdl", "--shard-size", "15",
+    args = ["convert", str(calvin_root / "training"), "--out", str(out), "--subsets", "lang,vdl", "--shard-size", "15",
             "--workers", "2"]
     proc = subprocess.Popen([sys.executable, "-c", "from cli.data import main; main()", *args], cwd=ROOT, env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)

@@ -28,6 +28,14 @@ BUILD = ("--num-sequences", 2, "--types", "lang")
 
 
 @pytest.fixture(scope="module")
+def calvin_root():
+    """The CALVIN root these tests convert (the committed fixture)."""
+    from tests.conftest import FIXTURE
+
+    return FIXTURE
+
+
+@pytest.fixture(scope="module")
 def src(tmp_path_factory) -> Path:
     return make_split(tmp_path_factory.mktemp("safety-outdir") / "training", episodes=((0, 59),), window=20, step=10)
 
@@ -42,22 +50,22 @@ def shard_set(src, tmp_path_factory) -> Path:
 # -- oe-bench build --overwrite ------------------------------------------------------------------------------------
 
 
-def test_overwrite_never_replaces_a_shard_set(shard_set, sim_mini):
+def test_overwrite_never_replaces_a_shard_set(shard_set, calvin_root):
     before = snapshot(shard_set)
-    res = run("bench", "build", sim_mini, "--out", shard_set, "--overwrite", *BUILD)
+    res = run("bench", "build", calvin_root, "--out", shard_set, "--overwrite", *BUILD)
     one_line(res, str(shard_set), "kind 'oe-vla shard set'", "not a suite", "never replaced")
     assert snapshot(shard_set) == before
     verify(shard_set)
 
 
-def test_overwrite_keeps_user_files_and_subfolders(sim_mini, tmp_path):
+def test_overwrite_keeps_user_files_and_subfolders(calvin_root, tmp_path):
     out = tmp_path / "suite"
-    assert run("bench", "build", sim_mini, "--out", out, *BUILD).exit_code == 0
+    assert run("bench", "build", calvin_root, "--out", out, *BUILD).exit_code == 0
     (out / "sequences" / "mine.arrow").write_bytes(b"the user's own file")
     (out / "sequences" / "sub").mkdir()
     (out / "sequences" / "sub" / "notes.txt").write_text("keep me")
     old_lang = (out / "sequences" / "lang.arrow").read_bytes()
-    res = run("bench", "build", sim_mini, "--out", out, "--overwrite", "--num-sequences", 3, "--types", "lang")
+    res = run("bench", "build", calvin_root, "--out", out, "--overwrite", "--num-sequences", 3, "--types", "lang")
     assert res.exit_code == 0, res.stderr
     assert (out / "sequences" / "mine.arrow").read_bytes() == b"the user's own file"
     assert (out / "sequences" / "sub" / "notes.txt").read_text() == "keep me"
@@ -66,19 +74,19 @@ def test_overwrite_keeps_user_files_and_subfolders(sim_mini, tmp_path):
     assert not (out / outdir.PENDING).exists() and not (out / outdir.LOCK).exists()
 
 
-def test_build_refuses_a_foreign_folder(sim_mini, tmp_path):
+def test_build_refuses_a_foreign_folder(calvin_root, tmp_path):
     out = tmp_path / "mine"
     out.mkdir()
     (out / "thesis.tex").write_text("years of work")
     before = snapshot(out)
-    one_line(run("bench", "build", sim_mini, "--out", out, "--overwrite", *BUILD), "holds no suite of this tool")
+    one_line(run("bench", "build", calvin_root, "--out", out, "--overwrite", *BUILD), "holds no suite of this tool")
     assert snapshot(out) == before
 
 
-def test_killed_build_leaves_nothing_complete_and_does_not_block_the_rerun(sim_mini, tmp_path):
+def test_killed_build_leaves_nothing_complete_and_does_not_block_the_rerun(calvin_root, tmp_path):
     out = tmp_path / "suite"
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    args = ["build", str(sim_mini), "--out", str(out), "--num-sequences", "40", "--types", "oif"]
+    args = ["build", str(calvin_root), "--out", str(out), "--num-sequences", "40", "--types", "oif"]
     proc = subprocess.Popen([sys.executable, "-c", "from cli.bench import main; main()", *args], env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 120
@@ -93,7 +101,7 @@ def test_killed_build_leaves_nothing_complete_and_does_not_block_the_rerun(sim_m
         from oe_bench.suite import open_suite
 
         open_suite(out)
-    res = run("bench", "build", sim_mini, "--out", out, *BUILD)  # no --overwrite needed: nothing was complete
+    res = run("bench", "build", calvin_root, "--out", out, *BUILD)  # no --overwrite needed: nothing was complete
     assert res.exit_code == 0, res.stderr
     assert f"warning: {out}: took over the stale lock of pid {proc.pid}" in res.stderr
     assert not list(out.rglob("*.tmp")) and not (out / outdir.PENDING).exists()
