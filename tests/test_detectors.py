@@ -24,6 +24,14 @@ OBJECTS = ["red_block", "drawer", "led", "slider"]
 
 
 @pytest.fixture(scope="module")
+def calvin_root():
+    """The CALVIN root these tests read (the committed fixture)."""
+    from tests.conftest import FIXTURE
+
+    return FIXTURE
+
+
+@pytest.fixture(scope="module")
 def tiny_dirs(tmp_path_factory):
     """Tiny random OWLv2 and Grounding DINO saved with save_pretrained, as a user's local model folders."""
     from oe_data.detect import grounding_dino, owlv2
@@ -39,8 +47,8 @@ def tiny_dirs(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def frames(sim_mini):
-    split = CalvinSplit(sim_mini / "training")
+def frames(calvin_root):
+    split = CalvinSplit(calvin_root / "training")
     out = []
     for f in (0, 100, 200):
         a = split.read(f, ("rgb_static", "scene_obs", "robot_obs"))
@@ -151,8 +159,8 @@ class Shifted:
         return moved
 
 
-def test_cross_check_flags_low_iou_boxes(sim_mini):
-    split = CalvinSplit(sim_mini / "training")
+def test_cross_check_flags_low_iou_boxes(calvin_root):
+    split = CalvinSplit(calvin_root / "training")
     cfg = BankConfig()
     crops, _ = build_crops(split, ConvertConfig(subsets=("vos",), objects_per_scene=10), detector=Shifted(), cfg=cfg)
     statuses = Counter((c.object, c.status) for c in crops)
@@ -166,9 +174,9 @@ def test_cross_check_flags_low_iou_boxes(sim_mini):
         assert c.detector == "owlv2"
 
 
-def test_tiny_owlv2_bank_structure(sim_mini, tiny_dirs):
+def test_tiny_owlv2_bank_structure(calvin_root, tiny_dirs):
     """The whole bank path with a real (tiny) OWLv2: every kept crop is cross-checked (ok or flagged)."""
-    split = CalvinSplit(sim_mini / "training")
+    split = CalvinSplit(calvin_root / "training")
     det = make_detector("owlv2", str(tiny_dirs["owlv2"]), device="cpu")
     det.threshold = 0.0
     crops, filtered = build_crops(split, ConvertConfig(subsets=("vos",), objects_per_scene=3), detector=det)
