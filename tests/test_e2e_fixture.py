@@ -153,3 +153,27 @@ def test_eval_runs_the_trained_run_on_the_fixture_suite(job, tmp_path, monkeypat
                    if seq.sequence_id == 0}
     for seq in results["sequences"]:  # the suite's own chains ran, each step an action the policy returned
         assert seq["tasks"] == suite_tasks[seq["type"]] and 0 < seq["env_steps"] <= 5 * len(seq["tasks"])
+
+
+def test_a_merged_config_calvin_env_cannot_build_is_one_line(calvin_env_installed, tmp_path):
+    """Sections present but a robot without its parameters (the fixture's own, plus a tasks: section): calvin_env's
+    TypeError becomes one line naming the config, exit 2, also with --allow-fallback (the config claims to work)."""
+    import yaml
+
+    root = tmp_path / "calvin"
+    (root / "validation" / ".hydra").mkdir(parents=True)
+    (root / "training").symlink_to(FIXTURE / "training")
+    for entry in (FIXTURE / "validation").iterdir():
+        if entry.name != ".hydra":
+            (root / "validation" / entry.name).symlink_to(entry)
+    conf = yaml.safe_load((FIXTURE / "validation" / ".hydra" / "merged_config.yaml").read_text())
+    conf["tasks"] = {"_target_": "calvin_env.envs.tasks.Tasks", "tasks": {}}
+    config = root / "validation" / ".hydra" / "merged_config.yaml"
+    config.write_text(yaml.safe_dump(conf))
+    result = CliRunner().invoke(bench_app, ["build", str(root), "--out", str(tmp_path / "s"), "--num-sequences", "1",
+                                            "--types", "vgr", "--allow-fallback"])
+    # calvin_env's import prints gym's and hydra's warnings first (harmless, ../shared/vendor/README.md)
+    lines = [line for line in result.output.strip().splitlines() if line.startswith("error: ")]
+    assert result.exit_code == 2 and len(lines) == 1 and result.output.strip().endswith(lines[0]), result.output
+    assert lines[0].startswith(f"error: {config}: calvin_env cannot build scene calvin_scene_D from it (TypeError: ")
+    assert "missing 10 required positional arguments" in lines[0]
