@@ -121,7 +121,7 @@ def test_the_suite_takes_the_fallback_path_with_dataset_frame_goals(job):
 
 def test_a_build_that_needs_the_simulator_says_why_in_one_line(tmp_path):
     result = CliRunner().invoke(bench_app, ["build", str(FIXTURE), "--out", str(tmp_path / "s"), "--num-sequences",
-                                            "1", "--types", "vgr"])
+                                            "1", "--subsets", "vgr"])
     assert result.exit_code == 2 and len(result.output.strip().splitlines()) == 1
     assert "--allow-fallback" in result.output and not (tmp_path / "s" / "manifest.json").exists()
 
@@ -142,7 +142,7 @@ def test_eval_runs_the_trained_run_on_the_fixture_suite(job, tmp_path, monkeypat
                                                 "--out", str(tmp_path / "real")])
         assert result.exit_code == 2 and "merged_config.yaml" in result.output
     monkeypatch.setattr(runner, "make_env_factory", lambda dataset, render: StandInEnvSpec(need={}))
-    out = cli(bench_app, "eval", root / "suite", "--policy", root / "run", "--out", tmp_path / "r", "--types",
+    out = cli(bench_app, "eval", root / "suite", "--policy", root / "run", "--out", tmp_path / "r", "--subsets",
               "lang,vgr", "--sequences", "0:1", "--max-steps", 5, "--device", "cpu")
     assert "| Instruction type | LH-1 |" in out
     results = json.loads((tmp_path / "r" / "results.json").read_text())
@@ -171,7 +171,7 @@ def test_a_merged_config_calvin_env_cannot_build_is_one_line(calvin_env_installe
     config = root / "validation" / ".hydra" / "merged_config.yaml"
     config.write_text(yaml.safe_dump(conf))
     result = CliRunner().invoke(bench_app, ["build", str(root), "--out", str(tmp_path / "s"), "--num-sequences", "1",
-                                            "--types", "vgr", "--allow-fallback"])
+                                            "--subsets", "vgr", "--allow-fallback"])
     # calvin_env's import prints gym's and hydra's warnings first (harmless, ../shared/vendor/README.md)
     lines = [line for line in result.output.strip().splitlines() if line.startswith("error: ")]
     assert result.exit_code == 2 and len(lines) == 1 and result.output.strip().endswith(lines[0]), result.output
