@@ -1,4 +1,4 @@
-"""oe-data: convert CALVIN into open-ended instruction shards, and inspect or verify the result."""
+"""oe-data: convert CALVIN or LeRobot datasets into open-ended instruction shards, and inspect or verify the result."""
 
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ from oe_data.convert import RunOptions
 from oe_data.layout import SUBSETS
 
 app = typer.Typer(
-    help="Turn language-annotated robot episodes (CALVIN) into open-ended multimodal instruction shards.",
+    help="Turn language-annotated robot episodes (CALVIN, LeRobot) into open-ended multimodal instruction shards.",
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
@@ -46,14 +46,16 @@ CONVERT_OPTIONS = {
                      note="One number for all, or per subset: lang=0.4,vgr=0.2."),
     "objects": Opt(type=Optional[Path]),
     "vocabulary": Opt(type=Optional[Path]),
+    "cameras": Opt(type=Optional[str], parse=lambda text, _: split_list(text), show=lambda v: "every camera",
+                   note="Comma-separated camera names, e.g. observation.images.top,observation.images.wrist."),
 }
 
 
 @app.command()
 @from_dataclasses(ConvertConfig, RunOptions, options=CONVERT_OPTIONS)
 def convert(
-    src: Path = typer.Argument(..., help="A CALVIN split folder (training/, validation/) or a dataset root holding both."),
-    out: Path = typer.Option(..., "--out", "-o", help="Output folder. A dataset root gives OUT/training and OUT/validation."),
+    src: Path = typer.Argument(..., help="A CALVIN split folder (training/, validation/) or a root holding both, or a LeRobot dataset root."),
+    out: Path = typer.Option(..., "--out", "-o", help="Output folder. A CALVIN root gives OUT/training and OUT/validation."),
     values: Values = None,
     debug: bool = typer.Option(False, help="Show tracebacks."),
 ) -> None:
@@ -72,13 +74,15 @@ def convert(
 
 
 @app.command()
-def info(path: Path = typer.Argument(..., help="A CALVIN source (split or root) or a shard set (or a folder of them)."),
+def info(path: Path = typer.Argument(..., help="A source (CALVIN split or root, LeRobot dataset root) or a shard set (or a folder of them)."),
+         cameras: Optional[str] = typer.Option(None, help="Cameras of a LeRobot source to describe (comma-separated; default every one)."),
          debug: bool = typer.Option(False, help="Show tracebacks.")) -> None:
-    """Tasks, windows, scenes and subset counts of a source or a shard set."""
+    """Tasks, windows, scenes, cameras and vectors of a source, or the subset counts of a shard set."""
     from oe_data.info import is_shard_path, shard_info, source_info
 
     shards = is_shard_path(path)
-    data = guarded(lambda: shard_info(path) if shards else source_info(path), debug)
+    chosen = split_list(cameras) if cameras else None
+    data = guarded(lambda: shard_info(path) if shards else source_info(path, chosen), debug)
     for name, d in data.items():
         table = Table(title=f"{name} ({d['path']})")
         if shards:
@@ -92,7 +96,10 @@ def info(path: Path = typer.Argument(..., help="A CALVIN source (split or root) 
             table.add_row("[bold]total", *[f"[bold]{d['samples'][s]}" for s in subsets])
             table.add_row("skipped", *[str(d["skipped"][s]) for s in subsets])
             out_console.print(table)
-            out_console.print(f"frames {d['frames']}, scenes {', '.join(d['scenes'])}, {d['bytes'] / 1e6:.1f} MB, source {d['source']}")
+            out_console.print(f"frames {d['frames']}, scenes {', '.join(d['scenes']) or 'none'}, {d['bytes'] / 1e6:.1f} MB, "
+                              f"source {d['source']} ({d['kind']})")
+            for subset, why in d["not_built"].items():
+                out_console.print(f"{subset} not built: {why}", markup=False)
             if d.get("objects"):
                 b = d["objects"]
                 statuses = ", ".join(f"{n} {s}" for s, n in b["statuses"].items())
@@ -106,8 +113,12 @@ def info(path: Path = typer.Argument(..., help="A CALVIN source (split or root) 
             for t, n in d["tasks"].items():
                 table.add_row(t, str(n))
             out_console.print(table)
-            scenes = ", ".join(f"{s} {n}" for s, n in d["frames_per_scene"].items())
-            out_console.print(f"frames {d['frames']} in {d['episodes']} episodes ({scenes}); {d['windows']} annotated windows")
+            scenes = ", ".join(f"{s} {n}" for s, n in d["frames_per_scene"].items() if s)
+            out_console.print(f"{d['kind']}: frames {d['frames']} in {d['episodes']} episodes" + (f" ({scenes})" if scenes else "")
+                              + f"; {d['windows']} annotated windows; {d['fps']:g} fps")
+            cameras = ", ".join(f"{n} {'x'.join(map(str, shape))}" for n, shape in d["cameras"].items())
+            vectors = ", ".join(f"{n} {dim}" for n, dim in d["vectors"].items())
+            out_console.print(f"cameras: {cameras}; vectors: {vectors}", markup=False)
 
 
 @app.command()

@@ -18,7 +18,7 @@ from oe_data.objects import filters
 from oe_data.objects.bank import build_crops
 from oe_data.objects.filters import BankConfig
 from oe_data.render import backgrounds
-from oe_data.sources import calvin_scene
+from oe_data.sources.calvin import scene as calvin_scene
 from oe_data.sources.calvin import CalvinSplit
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".webp", ".bmp")

@@ -18,7 +18,7 @@ from scipy.spatial.transform import Rotation
 from oe_bench.build_config import EVAL_SCENE
 from oe_bench.initial_state import BLOCK_SLOTS, DRAWER_OPEN, SLIDER_LEFT_OPEN, SLIDER_POSITIONS, SWITCH_UP, TABLE_POSITIONS
 from oe_bench.tasks import BLOCKS, apply_task
-from oe_data.sources import calvin_scene
+from oe_data.sources.calvin import scene as calvin_scene
 
 TABLE_Z = TABLE_POSITIONS[0][2]  # block centre height CALVIN's reset uses for blocks on the table
 # Articulated tasks: scene_obs index -> value after the task (scene D joint values; to_scene rescales the slider).

@@ -13,7 +13,7 @@ from oe_bench.assets import ObjectImage, ObjectPool, draw_hard_background
 from oe_bench.initial_state import ROBOT_OBS
 from oe_bench.sim_render import SimRenderer
 from oe_data.render import backgrounds
-from oe_data.sources import calvin_scene
+from oe_data.sources.calvin import scene as calvin_scene
 
 VIEWS_PER_SCENE = 2
 ATTEMPTS = 3  # views drawn per kept view at most

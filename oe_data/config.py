@@ -56,6 +56,9 @@ class ConvertConfig:
     vos_fallback: str = "skip"
     # JSON file {object: [phrases]} extending the built-in VOS object vocabulary.
     vocabulary: str | None = None
+    # Cameras that make the observation, in order (a LeRobot dataset's camera features). Default: every camera of
+    # the source, in the file's order.
+    cameras: tuple[str, ...] | None = None
 
     def __post_init__(self) -> None:
         unknown = [s for s in self.subsets if s not in SUBSETS]
@@ -90,6 +93,10 @@ class ConvertConfig:
         if self.objects_per_scene < 1:
             raise ConfigError(f"--objects-per-scene must be at least 1 (frames sampled per scene for the VOS bank), "
                               f"got {self.objects_per_scene}")
+        if self.cameras is not None:
+            if not self.cameras or len(set(self.cameras)) != len(self.cameras):
+                raise ConfigError(f"--cameras must name each camera once, got {', '.join(self.cameras) or 'none'}")
+            object.__setattr__(self, "cameras", tuple(self.cameras))
         # Canonical order, so that the same selection always hashes the same.
         object.__setattr__(self, "subsets", tuple(s for s in SUBSETS if s in self.subsets))
         object.__setattr__(self, "fractions", {s: float(self.fractions.get(s, 0.4)) for s in SUBSETS})
@@ -140,7 +147,12 @@ class ConvertConfig:
         return ("arrow", "mcap") if self.format == "both" else (self.format,)
 
     def to_dict(self) -> dict:
-        return asdict(self) | {"subsets": list(self.subsets)}
+        out = asdict(self) | {"subsets": list(self.subsets)}
+        if self.cameras is None:  # the default leaves the digest of every earlier config (and its bytes) unchanged
+            del out["cameras"]
+        else:
+            out["cameras"] = list(self.cameras)
+        return out
 
     def digest(self) -> str:
         return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()[:16]

@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import json
-import shutil
 import threading
+import warnings
 from collections import Counter
 from contextlib import nullcontext
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Callable
 
@@ -17,7 +17,7 @@ from oe_data import layout, outdir
 from oe_data.environment import environment
 from oe_data.outdir import Claim, identity_diff, remove_own_temporaries
 from oe_data.config import ConvertConfig
-from oe_data.errors import ConfigError, ShardError
+from oe_data.errors import ConfigError, OEWarning, ShardError
 from oe_data.executors import make_executor
 from oe_data.job import JobSpec, is_complete, run_job
 from oe_data.plan import Plan, make_plan
@@ -25,7 +25,8 @@ from oe_data.progress import listening
 from oe_data.resources import check_resources, prepare_resources
 from oe_data.shards.files import write_json
 from oe_data.shards.manifest import build_manifest, load_manifest
-from oe_data.sources.calvin import CalvinSplit, is_split_folder, open_calvin
+from oe_data.sources.protocol import Source
+from oe_data.sources.registry import SourceRef, open_source
 
 # progress(event, split, advance, total): "plan" | "frames" | "done"
 Progress = Callable[[str, str, int, int], None]
@@ -43,7 +44,7 @@ class RunOptions:
     detector_gpus: float = 0.0
 
 
-def make_jobs(split: CalvinSplit, plan: Plan, out: Path, config: ConvertConfig) -> list[JobSpec]:
+def make_jobs(split: Source, plan: Plan, out: Path, config: ConvertConfig) -> list[JobSpec]:
     """Cut the needed frames into shard_size runs; each sample goes to the job holding its start frame."""
     frames = plan.frames
     chunks = [frames[i : i + config.shard_size] for i in range(0, len(frames), config.shard_size)]
@@ -51,8 +52,9 @@ def make_jobs(split: CalvinSplit, plan: Plan, out: Path, config: ConvertConfig) 
     per_job: list[list] = [[] for _ in chunks]
     for item in plan.items:
         per_job[int(np.searchsorted(firsts, item.start, side="right")) - 1].append(item)
+    ref = SourceRef.of(split)
     return [
-        JobSpec(i, str(split.path), str(out), config, chunk, tuple(items))
+        JobSpec(i, ref, str(out), config, chunk, tuple(items))
         for i, (chunk, items) in enumerate(zip(chunks, per_job))
     ]
 
@@ -78,8 +80,27 @@ def _resume_check(claim: Claim, identity: dict, resume: bool) -> bool:
     return False
 
 
+def unavailable(split: Source, config: ConvertConfig) -> dict[str, str]:
+    """Selected subsets this source cannot make with this config, and why (recorded in the manifest's not_built).
+
+    VOS needs object crops: a reused bank (--objects), or a detector over the frames. The scene-state detector
+    needs the source's scene model; open-vocabulary VOS on sources without one is the place to extend.
+    """
+    out = {}
+    if "vos" in config.subsets and config.objects is None and split.scene_model is None:
+        kind = split.metadata()["kind"]
+        if config.detector == "scene-state":
+            out["vos"] = (f"the scene-state detector needs a simulator scene model and this {kind} source has none; "
+                          "VOS here takes an open-vocabulary detector (--detector owlv2|grounding-dino --detector-model "
+                          "PATH), whose object bank for sources without a scene model is not built yet")
+        else:
+            out["vos"] = (f"the {config.detector} object bank for a source without a scene model ({kind}) is not "
+                          "built yet; convert without vos, or reuse a reviewed bank with --objects DIR")
+    return out
+
+
 def convert_split(
-    split: CalvinSplit,
+    split: Source,
     out: Path,
     config: ConvertConfig,
     run: RunOptions = RunOptions(),
@@ -91,6 +112,14 @@ def convert_split(
     `executor` lets several splits share one pool or Ray session; by default one is opened from `run`.
     """
     progress = progress or (lambda *a: None)
+    not_built = unavailable(split, config)
+    if not_built:
+        for subset, why in not_built.items():
+            warnings.warn(f"{split.path}: {subset} is not built: {why}", OEWarning, stacklevel=2)
+        kept = tuple(s for s in config.subsets if s not in not_built)
+        if not kept:
+            raise ConfigError(f"none of the selected subsets can be built from {split.path} ({'; '.join(not_built.values())})")
+        config = replace(config, subsets=kept)
     config.check_source(split)
     plan = make_plan(split, config)  # before touching the output folder: a bad plan leaves nothing behind
     if not len(plan.frames):
@@ -105,14 +134,14 @@ def convert_split(
             claim.start(identity)
         else:
             remove_own_temporaries(out)
-        manifest = _run_jobs(split, plan, out, config, run, identity, progress, executor)
+        manifest = _run_jobs(split, plan, out, config, run, identity, progress, executor, not_built)
         claim.commit([layout.JOBS_DIR])
     progress("done", split.name, 0, len(plan.frames))
     return manifest
 
 
 def _run_jobs(split, plan: Plan, out: Path, config: ConvertConfig, run: RunOptions, identity: dict,
-              progress: Progress, executor) -> dict:
+              progress: Progress, executor, not_built: dict[str, str]) -> dict:
     """Run the jobs not yet complete, then write the manifest (the commit point); returns it."""
     jobs = make_jobs(split, plan, out, config)
     progress("plan", split.name, 0, len(plan.frames))
@@ -140,7 +169,7 @@ def _run_jobs(split, plan: Plan, out: Path, config: ConvertConfig, run: RunOptio
             progress("frames", split.name, rest, len(plan.frames))
 
     records = [json.loads((out / layout.job_record(j.index)).read_text()) for j in jobs]
-    manifest = build_manifest(split, plan, config, identity, records, resource_files)
+    manifest = build_manifest(split, plan, config, identity, records, resource_files, not_built)
     write_json(out / layout.MANIFEST, manifest)  # the commit point
     return manifest
 
@@ -152,15 +181,14 @@ def convert(
     run: RunOptions = RunOptions(),
     progress: Progress | None = None,
 ) -> dict[str, dict]:
-    """Convert a split folder (shard set at `out`) or a dataset root (one shard set per split under `out`)."""
+    """Convert a source (found through the registry): a split (shard set at `out`) or a root (one per split under `out`)."""
     src, out = Path(src), Path(out)
     config.validate()  # every option is checked before anything is read or created
     if out.exists() and not out.is_dir():
         raise ConfigError("--out exists and is a file; give a folder (new or empty) for the shard set", out)
-    splits = open_calvin(src)
-    is_root = not is_split_folder(src)
+    opened = open_source(src, cameras=config.cameras)
     with make_executor(run.executor, run.workers, run.ray_address) as executor:
         return {
-            name: convert_split(split, out / name if is_root else out, config, run, progress, executor)
-            for name, split in splits.items()
+            name: convert_split(split, out / name if opened.is_root else out, config, run, progress, executor)
+            for name, split in opened.splits.items()
         }

@@ -1,4 +1,4 @@
-"""Summaries for `oe-data info`: of a CALVIN source, or of a shard set."""
+"""Summaries for `oe-data info`: of a source (any registered kind), or of a shard set."""
 
 from __future__ import annotations
 
@@ -7,12 +7,13 @@ from pathlib import Path
 
 from oe_data import layout
 from oe_data.shards.manifest import load_manifest, looks_like_shard_set, shard_roots
-from oe_data.sources.calvin import open_calvin
+from oe_data.sources.registry import open_source
 
 
-def source_info(path: str | Path) -> dict:
+def source_info(path: str | Path, cameras: tuple[str, ...] | None = None) -> dict:
+    """Per split: its kind, counts, frames per scene, tasks, cameras, vectors and fps."""
     out = {}
-    for name, split in open_calvin(path).items():
+    for name, split in open_source(path, cameras=cameras).splits.items():
         scenes = Counter()
         for e in split.episodes:
             scenes[split.scene_of(e.start)] += len(e)
@@ -23,6 +24,10 @@ def source_info(path: str | Path) -> dict:
             "windows": len(split.windows),
             "frames_per_scene": dict(sorted(scenes.items())),
             "tasks": dict(sorted(Counter(w.task for w in split.windows).items())),
+            "kind": split.metadata()["kind"],
+            "fps": split.fps,
+            "cameras": {c.name: list(c.shape) for c in split.cameras},
+            "vectors": {v.name: v.dim for v in split.vectors},
         }
     return out
 
@@ -39,6 +44,8 @@ def shard_info(path: str | Path) -> dict:
             "skipped": m["counts"]["skipped"],
             "tasks": m["counts"]["tasks"],
             "scenes": m["source"]["scenes"],
+            "kind": m["source"]["kind"],
+            "not_built": m.get("not_built", {}),
             "bytes": sum(e["bytes"] for kind in ("frames", "objects", "mcap") for e in m["shards"].get(kind, []))
             + sum(e["bytes"] for parts in m["shards"]["samples"].values() for e in parts),
             "objects": bank_size(root, m),

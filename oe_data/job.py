@@ -6,7 +6,6 @@ import json
 import zlib
 from collections import Counter, defaultdict
 from dataclasses import dataclass
-from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -20,25 +19,21 @@ from oe_data.plan import sample_rng
 from oe_data.progress import frames_done
 from oe_data.records import tally_provenance
 from oe_data.resources import load_resources
-from oe_data.schema import FRAMES, IMAGE_CRC, IMAGE_KEYS, SAMPLES
+from oe_data.schema import SAMPLES, crc_column, frames_schema
 from oe_data.shards.files import file_entry, sha256, write_json, write_table
-from oe_data.sources.calvin import CalvinSplit
-from oe_data.stats import STAT_KEYS, RunningStats
+from oe_data.sources.protocol import Source
+from oe_data.sources.registry import SourceRef
+from oe_data.stats import RunningStats
 
 
 @dataclass(frozen=True)
 class JobSpec:
     index: int
-    split_path: str
+    source: SourceRef  # reopened in the worker (cached per process)
     out: str
     config: ConvertConfig
     frames: np.ndarray  # sorted int64 ids of the frames this job reads (compact when pickled to workers)
     items: tuple[PlanItem, ...]  # samples whose window starts inside this job's frames
-
-
-@lru_cache(maxsize=4)
-def _split(path: str) -> CalvinSplit:
-    return CalvinSplit(path)
 
 
 def is_complete(spec: JobSpec) -> bool:
@@ -57,47 +52,47 @@ def is_complete(spec: JobSpec) -> bool:
     return True
 
 
-def read_frame_rows(split: CalvinSplit, frames: np.ndarray, config: ConvertConfig, job: int = -1) -> dict[str, list]:
-    """Read each frame once and encode its two images once; vectors stay numpy arrays."""
+def read_frame_rows(source: Source, frames: np.ndarray, config: ConvertConfig, job: int = -1) -> dict[str, list]:
+    """Stream the frames once (source.iter_frames) and encode each image once; vectors stay numpy arrays."""
     columns: dict[str, list] = defaultdict(list)
-    for fid in frames.tolist():
+    cameras = [c.name for c in source.cameras]
+    vectors = [v.name for v in source.vectors]
+    for fid, arrays in source.iter_frames(frames, (*cameras, *vectors)):
         frames_done(job)
-        arrays = split.read(fid)
         columns["frame_index"].append(fid)
-        columns["episode"].append(split.episode_of(fid).index)
-        columns["scene"].append(split.scene_of(fid))
-        for key in IMAGE_KEYS:
+        columns["episode"].append(source.episode_of(fid).index)
+        columns["scene"].append(source.scene_of(fid))
+        for key in cameras:
             encoded = images.encode(arrays[key], config.image_codec, config.jpeg_quality)
             columns[key].append(encoded)
-            columns[IMAGE_CRC[key]].append(zlib.crc32(encoded))
-        for key in STAT_KEYS:
+            columns[crc_column(key)].append(zlib.crc32(encoded))
+        for key in vectors:
             columns[key].append(arrays[key])
     return columns
 
 
-def frames_table(columns: dict[str, list]) -> pa.Table:
+def frames_table(columns: dict[str, list], schema: pa.Schema) -> pa.Table:
     arrays = []
-    for field in FRAMES:
+    for field in schema:
         values = columns[field.name]
-        if field.name in STAT_KEYS:
-            stacked = np.stack(values)
+        if pa.types.is_fixed_size_list(field.type):
+            stacked = np.stack(values).astype(np.float64, copy=False)
             arrays.append(pa.FixedSizeListArray.from_arrays(pa.array(stacked.ravel()), stacked.shape[1]))
         else:
             arrays.append(pa.array(values, type=field.type))
-    return pa.Table.from_arrays(arrays, schema=FRAMES)
+    return pa.Table.from_arrays(arrays, schema=schema)
 
 
 def run_job(spec: JobSpec) -> dict:
     """Run one job and write its record; returns the record (files, counts, stats partials)."""
     out = Path(spec.out)
     config = spec.config
-    split = _split(spec.split_path)
-    columns = read_frame_rows(split, spec.frames, config, spec.index)
+    source = spec.source.open()
+    columns = read_frame_rows(source, spec.frames, config, spec.index)
     stats = {}
-    for key in STAT_KEYS:
-        stacked = np.stack(columns[key])
-        stats[key] = RunningStats(stacked.shape[1])
-        stats[key].add(stacked)
+    for vector in source.vectors:
+        stats[vector.name] = RunningStats(vector.dim)
+        stats[vector.name].add(np.stack(columns[vector.name]).astype(np.float64, copy=False))
 
     ctx = BuildContext(options=config, resources=load_resources(out, config))
     samples = defaultdict(list)
@@ -112,7 +107,7 @@ def run_job(spec: JobSpec) -> dict:
     files = {}
     if "arrow" in config.formats:
         rel = layout.frame_part(spec.index)
-        files[rel] = write_table(out / rel, frames_table(columns))
+        files[rel] = write_table(out / rel, frames_table(columns, frames_schema(source.cameras, source.vectors)))
         for subset in config.subsets:
             rel = layout.sample_part(subset, spec.index)
             rows = [s.to_arrow() for s in samples[subset]]
@@ -122,7 +117,7 @@ def run_job(spec: JobSpec) -> dict:
 
         rel = layout.mcap_part(spec.index)
         path = out / rel
-        write_mcap(path, columns, [s for subset in config.subsets for s in samples[subset]], config)
+        write_mcap(path, columns, [s for subset in config.subsets for s in samples[subset]], config, source)
         files[rel] = file_entry(path, len(spec.frames))
 
     counts = {subset: dict(sorted(Counter(s.task or "" for s in samples[subset]).items())) for subset in config.subsets}
@@ -133,7 +128,7 @@ def run_job(spec: JobSpec) -> dict:
         "counts": counts,
         "skipped": {s: skipped[s] for s in config.subsets},
         "drawn": {s: drawn for s in config.subsets if (drawn := tally_provenance(samples[s]))},
-        "stats": {key: stats[key].to_partial() for key in STAT_KEYS},
+        "stats": {key: value.to_partial() for key, value in stats.items()},
     }
     write_json(out / layout.job_record(spec.index), record)
     return record

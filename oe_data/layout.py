@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
-FORMAT_VERSION = 2  # 2: frames carry a crc32 per image
+FORMAT_VERSION = 3  # 2: frames carry a crc32 per image; 3: manifest["source"] describes the source's cameras and vectors
+# The MCAP recordings' own layout (channels, messages), written in their metadata: format 3 changed the manifest only,
+# so a CALVIN recording stays byte-identical to one of format 2.
+MCAP_FORMAT_VERSION = 2
 MANIFEST = "manifest.json"
 MANIFEST_KIND = "oe-vla shard set"  # tells a shard set's manifest from a suite's or another tool's
 JOBS_DIR = ".jobs"  # per-job completion records; removed once the manifest is written

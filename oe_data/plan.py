@@ -9,7 +9,7 @@ import numpy as np
 
 from oe_data.config import ConvertConfig
 from oe_data.instructions.base import PlanItem
-from oe_data.sources.calvin import CalvinSplit
+from oe_data.sources.protocol import Source
 
 
 def subset_key(subset: str) -> int:
@@ -22,7 +22,7 @@ def sample_rng(seed: int, item: PlanItem) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence([seed, subset_key(item.subset), item.start, item.end, window + 1]))
 
 
-def vgr_candidates(split: CalvinSplit, length: int) -> list[tuple[int, int, int]]:
+def vgr_candidates(split: Source, length: int) -> list[tuple[int, int, int]]:
     """Non-overlapping `length`-frame segments from each episode's start; none crosses an episode boundary."""
     out = []
     for episode in split.episodes:
@@ -41,7 +41,7 @@ class Plan:
         return sum(1 for item in self.items if item.subset == subset)
 
 
-def make_plan(split: CalvinSplit, config: ConvertConfig) -> Plan:
+def make_plan(split: Source, config: ConvertConfig) -> Plan:
     windows = split.windows
     items: list[PlanItem] = []
     for subset in config.subsets:

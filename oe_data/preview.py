@@ -1,4 +1,4 @@
-"""Contact sheets of a shard set (per subset) or of raw CALVIN annotations, for a person to look at."""
+"""Contact sheets of a shard set (per subset) or of a source's raw annotations, for a person to look at."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from oe_data.records import Sample
 from oe_data.render.sheet import BREAK, Picture, SheetRow, contact_sheet, save_png
 from oe_data.shards.manifest import looks_like_shard_set
 from oe_data.shards.reader import ShardSet, open as open_shards
-from oe_data.sources.calvin import SPLITS, is_split_folder, open_calvin
+from oe_data.sources.registry import kind_of, open_source
 
 SOURCE_FRAMES = 4  # frames shown across a raw annotation window, first and last included
 
@@ -51,7 +51,8 @@ def _picture(data: bytes, sample: Sample, pos: int, root: Path) -> Picture:
 
 
 def sample_row(shards: ShardSet, sample: Sample) -> SheetRow:
-    """One sheet row of a stored sample: its first frame, its instruction with pictures resolved, rel_actions."""
+    """One sheet row of a stored sample: its first frame, its instruction with pictures resolved, its actions."""
+    first_camera, second = (shards.camera_names + [None])[:2]
     parts: list = []
     for pos, seg in enumerate(sample.instruction):
         if seg.text is not None:
@@ -59,22 +60,22 @@ def sample_row(shards: ShardSet, sample: Sample) -> SheetRow:
         elif seg.image is not None:
             parts.append(_picture(seg.image, sample, pos, shards.root))
         elif shards.has_frame(seg.frame):
-            parts.append(Picture(shards.frame(seg.frame).rgb_static, caption=f"frame {seg.frame}"))
+            parts.append(Picture(shards.frame(seg.frame).images[first_camera], caption=f"frame {seg.frame}"))
         else:
             parts.append(f"[frame {seg.frame} not stored]")
     first = shards.frame(sample.start_frame) if shards.has_frame(sample.start_frame) else None
     try:
-        actions = shards.vectors("rel_actions", sample.start_frame, sample.end_frame)
+        actions = shards.vectors(shards.action_key, sample.start_frame, sample.end_frame)
     except ShardError:
         actions = None
     n = sample.end_frame - sample.start_frame + 1
-    scene = f" · {first.scene}" if first is not None else ""
+    scene = f" · {first.scene}" if first is not None and first.scene else ""
     title = f"{sample.sample_id} · {sample.task or 'no task (raw segment)'} · frames {sample.start_frame}–{sample.end_frame} ({n}){scene}"
     plain = sample.subset == "lang" or not sample.source_text
     return SheetRow(
         title=title,
-        static=None if first is None else first.rgb_static,
-        gripper=None if first is None else first.rgb_gripper,
+        static=None if first is None else first.images[first_camera],
+        gripper=None if first is None or second is None else first.images[second],
         instruction=parts,
         actions=actions,
         first_frame=sample.start_frame,
@@ -107,25 +108,30 @@ def preview_shards(root: str | Path, out: str | Path, subset: str | None = None,
 
 
 def _window_row(split, window) -> SheetRow:
-    first = split.read(window.start, ("rgb_static", "rgb_gripper"))
-    pictures = [Picture(split.read(f, ("rgb_static",))["rgb_static"], caption=f"frame {f}")
+    cameras = [c.name for c in split.cameras][:2]
+    action = split.metadata()["action"] or split.vectors[0].name
+    first = split.read(window.start, tuple(cameras))
+    pictures = [Picture(split.read(f, (cameras[0],))[cameras[0]], caption=f"frame {f}")
                 for f in demo_frames(window.start, window.end, SOURCE_FRAMES)]
-    actions = np.stack([split.read(f, ("rel_actions",))["rel_actions"] for f in range(window.start, window.end + 1)])
+    frames = range(window.start, window.end + 1)
+    actions = np.stack([a[action] for _, a in split.iter_frames(frames, (action,))])
+    scene = f" · {window.scene}" if window.scene else ""
     title = (f"{split.name} window {window.index} · {window.task} · frames {window.start}–{window.end} "
-             f"({window.end - window.start + 1}) · {window.scene}")
-    return SheetRow(title=title, static=first["rgb_static"], gripper=first["rgb_gripper"],
+             f"({window.end - window.start + 1}){scene}")
+    return SheetRow(title=title, static=first[cameras[0]], gripper=first[cameras[1]] if len(cameras) > 1 else None,
                     instruction=[f"“{window.text}”", BREAK, *pictures], actions=actions, first_frame=window.start)
 
 
 def preview_source(src: str | Path, out: str | Path, n: int = 8, seed: int = 0) -> list[Path]:
-    """One sheet of `n` seeded annotation windows of a CALVIN split or root (every split pooled)."""
+    """One sheet of `n` seeded annotation windows of a source (every split of a root pooled)."""
     src, out = Path(src), Path(out)
     _check(n, out, seed)
-    pool = [(split, w) for split in open_calvin(src).values() for w in split.windows]
+    opened = open_source(src)
+    pool = [(split, w) for split in opened.splits.values() for w in split.windows]
     if not pool:
         raise SourceError("has no annotated windows", src)
     rows = [_window_row(*pool[i]) for i in choose(len(pool), n, seed)]
-    title = f"CALVIN annotations · {len(rows)} of {len(pool)} windows (seed {seed}) · {src}"
+    title = f"{opened.kind} annotations · {len(rows)} of {len(pool)} windows (seed {seed}) · {src}"
     return [save_png(contact_sheet(rows, title), out)]
 
 
@@ -139,8 +145,8 @@ def preview(path: str | Path, out: str | Path, subset: str | None = None, n: int
     nested = sorted(p.parent.name for p in path.glob(f"*/{layout.MANIFEST}"))
     if nested:
         raise ShardError(f"holds several shard sets ({', '.join(nested)}); preview one of them, e.g. {path / nested[0]}", path)
-    if is_split_folder(path) or any((path / s).is_dir() for s in SPLITS):
+    if kind_of(path) is not None:
         if subset not in (None, "", "all"):
-            raise ConfigError("--subset applies to shard sets; a CALVIN source has only its annotations")
+            raise ConfigError("--subset applies to shard sets; a source has only its annotations")
         return preview_source(path, out, n, seed)
-    raise ShardError(f"is neither a shard set (no {layout.MANIFEST}) nor a CALVIN split or dataset root", path)
+    raise ShardError(f"is neither a shard set (no {layout.MANIFEST}) nor a source (CALVIN split or root, LeRobot root)", path)

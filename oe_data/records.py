@@ -67,18 +67,27 @@ class Sample:
 
 @dataclass
 class Frame:
-    """One decoded frame."""
+    """One decoded frame: its cameras' images and its vectors by name (also readable as attributes, frame.rgb_static)."""
 
     frame_index: int
     episode: int
     scene: str
-    rgb_static: np.ndarray  # (200, 200, 3) uint8
-    rgb_gripper: np.ndarray  # (84, 84, 3) uint8
-    actions: np.ndarray  # (7,) float64
-    rel_actions: np.ndarray  # (7,) float64
-    robot_obs: np.ndarray  # (15,) float64
-    scene_obs: np.ndarray  # (24,) float64
-    extra: dict = field(default_factory=dict)
+    images: dict[str, np.ndarray]  # camera name -> (h, w, 3) uint8, in observation order
+    vectors: dict[str, np.ndarray]  # vector name -> (dim,) float64
+
+    def __getattr__(self, name: str) -> np.ndarray:
+        if name.startswith("_") or name in ("images", "vectors"):  # not yet set (copy, unpickling)
+            raise AttributeError(name)
+        for table in (self.images, self.vectors):
+            if name in table:
+                return table[name]
+        raise AttributeError(f"frame has no camera or vector '{name}' (cameras {', '.join(self.images)}; "
+                             f"vectors {', '.join(self.vectors)})")
+
+    @property
+    def observation(self) -> list[np.ndarray]:
+        """The cameras' images in observation order."""
+        return list(self.images.values())
 
 
 def tally_provenance(samples: list[Sample]) -> dict[str, dict[str, int]]:

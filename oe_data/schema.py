@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import pyarrow as pa
 
 # One instruction segment sets exactly one of text / image (encoded bytes) / frame (a frame_index
@@ -14,23 +16,32 @@ SEGMENT = pa.struct(
     ]
 )
 
-FRAMES = pa.schema(
-    [
-        pa.field("frame_index", pa.int64(), nullable=False),
-        pa.field("episode", pa.int32(), nullable=False),  # row of ep_start_end_ids
-        pa.field("scene", pa.string(), nullable=False),
-        pa.field("rgb_static", pa.binary(), nullable=False),  # encoded (see manifest image_codec)
-        pa.field("rgb_gripper", pa.binary(), nullable=False),
-        # zlib.crc32 of each encoded image: the reader checks it before decoding, verify checks every one,
-        # so damage inside an image is found even when a shard was rewritten and its file checksum recomputed.
-        pa.field("rgb_static_crc32", pa.uint32(), nullable=False),
-        pa.field("rgb_gripper_crc32", pa.uint32(), nullable=False),
-        pa.field("actions", pa.list_(pa.float64(), 7), nullable=False),
-        pa.field("rel_actions", pa.list_(pa.float64(), 7), nullable=False),
-        pa.field("robot_obs", pa.list_(pa.float64(), 15), nullable=False),
-        pa.field("scene_obs", pa.list_(pa.float64(), 24), nullable=False),
-    ]
-)
+
+
+def crc_column(camera: str) -> str:
+    """The checksum column of a camera's image column."""
+    return f"{camera}_crc32"
+
+
+def frames_schema(cameras: Sequence, vectors: Sequence) -> pa.Schema:
+    """The frames table of a source with these camera and vector specs (anything with .name, and .dim for vectors).
+
+    Columns, in order: frame_index, episode, scene; one encoded image per camera (see the manifest's image_codec);
+    one crc32 per camera; one fixed-size float64 list per vector. For CALVIN this is format 2's schema exactly.
+    """
+    return pa.schema(
+        [
+            pa.field("frame_index", pa.int64(), nullable=False),
+            pa.field("episode", pa.int32(), nullable=False),  # the source's episode index
+            pa.field("scene", pa.string(), nullable=False),  # "" for sources without scenes
+            *(pa.field(c.name, pa.binary(), nullable=False) for c in cameras),
+            # zlib.crc32 of each encoded image: the reader checks it before decoding, verify checks every one,
+            # so damage inside an image is found even when a shard was rewritten and its file checksum recomputed.
+            *(pa.field(crc_column(c.name), pa.uint32(), nullable=False) for c in cameras),
+            *(pa.field(v.name, pa.list_(pa.float64(), v.dim), nullable=False) for v in vectors),
+        ]
+    )
+
 
 SAMPLES = pa.schema(
     [
@@ -57,7 +68,3 @@ OBJECTS = pa.schema(
         pa.field("status", pa.string(), nullable=False),  # ok | flagged | rejected
     ]
 )
-
-VECTOR_KEYS = ("actions", "rel_actions", "robot_obs", "scene_obs")
-IMAGE_KEYS = ("rgb_static", "rgb_gripper")
-IMAGE_CRC = {key: f"{key}_crc32" for key in IMAGE_KEYS}  # the checksum column of each image column

@@ -1,12 +1,8 @@
-"""Per-dimension statistics of the vector keys, accumulated per job and merged in job order."""
+"""Per-dimension statistics of each vector of a source, accumulated per job and merged in job order."""
 
 from __future__ import annotations
 
 import numpy as np
-
-from oe_data.schema import VECTOR_KEYS
-
-STAT_KEYS = VECTOR_KEYS  # statistics cover every vector column of the frames table
 
 
 class RunningStats:

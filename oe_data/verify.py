@@ -10,7 +10,7 @@ import numpy as np
 
 from oe_data import images
 from oe_data.errors import ShardError
-from oe_data.schema import IMAGE_CRC, IMAGE_KEYS
+from oe_data.schema import crc_column
 from oe_data.shards.files import sha256
 from oe_data.shards.reader import ShardSet
 
@@ -41,22 +41,22 @@ def _arrow_contents(ds: ShardSet):
     Opening a part checks its size, schema and structure (shards/reader.py open_part), objects parts included.
     """
     for entry, table in zip(ds.manifest["shards"]["frames"], ds._frame_parts):
-        _check_image_crcs(table, ds.root / entry["path"])
+        _check_image_crcs(table, ds.root / entry["path"], ds.camera_names)
     # Streamed one at a time: verify's memory does not grow with the number of samples.
     samples = {subset: ds.iter_samples(subset) for subset in ds.manifest["shards"]["samples"]}
     ds.objects  # noqa: B018 (opened for its checks only)
 
     def frame_images(frame: int) -> dict[str, bytes]:
-        return ds.frame_row(frame, IMAGE_KEYS)
+        return ds.frame_row(frame, tuple(ds.camera_names))
 
     return ds.frame_indices, samples, frame_images, ds.root / "frames"
 
 
-def _check_image_crcs(table, path: Path) -> None:
+def _check_image_crcs(table, path: Path, cameras: list[str]) -> None:
     """Every image of a frames part against its stored crc32 (hashing only, no decoding: see README figures)."""
     frames = table.column("frame_index").to_numpy()
-    for key in IMAGE_KEYS:
-        stored = table.column(IMAGE_CRC[key]).to_numpy()
+    for key in cameras:
+        stored = table.column(crc_column(key)).to_numpy()
         for row, data in enumerate(table.column(key).combine_chunks().to_pylist()):
             if zlib.crc32(data) != stored[row]:
                 raise ShardError(f"{key} of frame {frames[row]} does not match its checksum (corrupt)", path,
@@ -67,7 +67,7 @@ def _mcap_contents(ds: ShardSet):
     """The same, read back from the MCAP recordings of a set converted with --format mcap."""
     from oe_data.shards.mcap_reader import read_mcap
 
-    recordings = [read_mcap(ds.root / e["path"]) for e in ds.manifest["shards"]["mcap"]]
+    recordings = [read_mcap(ds.root / e["path"], ds.manifest["source"]) for e in ds.manifest["shards"]["mcap"]]
     ids = np.concatenate([r.frame_index for r in recordings]) if recordings else np.zeros(0, np.int64)
     samples: dict[str, list] = {s: [] for s in ds.manifest["counts"]["samples"]}
     where = {}
@@ -79,7 +79,7 @@ def _mcap_contents(ds: ShardSet):
 
     def frame_images(frame: int) -> dict[str, bytes]:
         r, pos = where[frame]
-        return {key: r.images[key][pos] for key in IMAGE_KEYS}
+        return {key: r.images[key][pos] for key in ds.camera_names}
 
     return ids, samples, frame_images, ds.root / "mcap"
 
@@ -126,7 +126,7 @@ def verify(root: str | Path, images_to_decode: int = 32, seed: int = 0) -> Verif
     rng = np.random.default_rng(seed)
     for frame in rng.choice(ids, size=min(images_to_decode, len(ids)), replace=False) if len(ids) else []:
         encoded = frame_images(int(frame))
-        for key, shape in (("rgb_static", (200, 200, 3)), ("rgb_gripper", (84, 84, 3))):
+        for key, shape in ((c.name, tuple(c.shape)) for c in ds.cameras):  # the source's shapes, from the manifest
             img = _decode(encoded[key], frames_where, int(frame))
             if img.shape != shape:
                 raise ShardError(f"{key} decodes to {img.shape}, expected {shape}", frames_where, int(frame))

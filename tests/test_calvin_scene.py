@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from oe_data.errors import SourceError
-from oe_data.sources import calvin_scene as cs
+from oe_data.sources.calvin import scene as cs
 
 GEOMETRY_NAMES = {"block_red": "red_block", "block_blue": "blue_block", "block_pink": "pink_block", "table_top": "table"}
 

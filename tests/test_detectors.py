@@ -17,7 +17,7 @@ from oe_data.detect.registry import OPEN_VOCABULARY, make_detector, resolve_mode
 from oe_data.errors import ConfigError
 from oe_data.objects.bank import build_crops
 from oe_data.objects.filters import BankConfig
-from oe_data.sources import calvin_scene
+from oe_data.sources.calvin import scene as calvin_scene
 from oe_data.sources.calvin import CalvinSplit
 
 OBJECTS = ["red_block", "drawer", "led", "slider"]

@@ -15,7 +15,7 @@ import yaml
 from fixtures import CALVIN_TINY
 from fixtures.generate_calvin import LIGHT, GeneratorConfig, episode_plan, generate, simulate_episode
 from oe_data.errors import ConfigError
-from oe_data.sources import calvin_scene as cs
+from oe_data.sources.calvin import scene as cs
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = GeneratorConfig(

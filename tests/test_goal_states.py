@@ -13,7 +13,7 @@ from oe_bench.sim_render import CameraMove, SimRenderer, draw_move, moved_pose, 
 from oe_bench.suite import open_suite, suite_info
 from oe_data import images
 from oe_data.errors import ConfigError
-from oe_data.sources import calvin_scene
+from oe_data.sources.calvin import scene as calvin_scene
 
 pytestmark = pytest.mark.skipif(not sim_available(), reason="calvin_env is not installed")
 # The first 30 chains hold every composable goal calvin_sim_mini allows more than once: articulated tasks,

@@ -128,9 +128,8 @@ def test_protocol_and_open(sets):
     src = open_lerobot(sets["v3-image"])["v3-image"]
     assert isinstance(src, Source) and missing_members(src) == []
     assert is_lerobot_root(sets["v3-image"]) and not is_lerobot_root(sets["v3-image"] / "meta")
-    # CalvinSplit predates the protocol; what it lacks is listed in oe_data/sources/protocol.py.
     calvin = CalvinSplit(CALVIN_TINY / "training")
-    assert set(missing_members(calvin)) <= {"cameras", "vectors", "fps", "iter_frames", "metadata"}
+    assert missing_members(calvin) == []
     assert len({LeRobotSource(sets[k]).fingerprint for k in ("v3-video", "v3-image", "v2.1")}) == 3
 
 

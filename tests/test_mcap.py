@@ -17,7 +17,7 @@ from oe_data.records import Sample, Segment
 from oe_data.shards.mcap_reader import read_mcap
 from oe_data.shards.mcap_writer import frame_time, write_mcap
 from oe_data.shards.reader import ShardSet
-from oe_data.sources.calvin_scene import block_slots
+from oe_data.sources.calvin.scene import block_slots
 
 SUBSETS = ("lang", "vdl", "vgr") + (("oif",) if importlib.util.find_spec("oe_data.instructions.oif") else ())
 NS = 1_000_000_000

@@ -18,7 +18,7 @@ from oe_data.objects.bank import Crop, ObjectBank, build_bank, load_bank, read_o
 from oe_data.objects.filters import BankConfig
 from oe_data.schema import OBJECTS
 from oe_data.shards.files import sha256
-from oe_data.sources import calvin_scene
+from oe_data.sources.calvin import scene as calvin_scene
 from oe_data.sources.calvin import CalvinSplit
 
 CONFIG = ConvertConfig(subsets=("lang", "vos"))

@@ -9,7 +9,8 @@ import pytest
 from typer.testing import CliRunner
 
 from oe_data.errors import ConfigError
-from oe_data.instructions.phrases import BUILTIN, Match, Vocabulary, load_vocabulary, merge, read_vocabulary_file
+from oe_data.instructions.phrases import Match, Vocabulary, load_vocabulary, merge, read_vocabulary_file
+from oe_data.sources.calvin.vocabulary import VOCABULARY as BUILTIN
 
 
 def pieces(vocab: Vocabulary, text: str) -> list:

@@ -11,7 +11,7 @@ from fixtures import CALVIN_TINY
 from oe_data.detect.base import Detection, Detector, FrameContext
 from oe_data.detect.scene_state import SceneStateDetector
 from oe_data.errors import SourceError
-from oe_data.sources import calvin_scene as cs
+from oe_data.sources.calvin import scene as cs
 
 COLOURS = ("red", "blue", "pink")
 

@@ -9,8 +9,8 @@ import numpy as np
 
 from oe_data.detect.base import Detection, FrameContext
 from oe_data.errors import OEError, SourceError
-from oe_data.sources import calvin_scene
-from oe_data.sources.calvin_scene import Box
+from oe_data.sources.calvin import scene as calvin_scene
+from oe_data.sources.calvin.scene import Box
 
 
 @dataclass

@@ -10,21 +10,6 @@ from typing import Mapping, Sequence
 
 from oe_data.errors import ConfigError
 
-# The phrases CALVIN's 389 training sentences (FACTS §3.1) and 34 evaluation sentences (§3.2) use for each
-# object, plus a few plain synonyms. "the block" / "the object" / "the handle" name no particular object and
-# stay text. "cabinet" and "shelf" always mean the sliding cabinet in CALVIN's sentences ("the cabinet
-# drawer" is matched first, being longer).
-BUILTIN: dict[str, tuple[str, ...]] = {
-    "red_block": ("red block", "red cube"),
-    "blue_block": ("blue block", "blue cube"),
-    "pink_block": ("pink block", "pink cube"),
-    "drawer": ("cabinet drawer", "drawer"),
-    "slider": ("sliding cabinet", "sliding door", "slider", "door", "cabinet", "shelf"),
-    "lightbulb": ("light bulb", "lightbulb", "yellow light", "yellow lamp", "bulb"),
-    "led": ("led light", "led lamp", "green light", "green lamp", "led"),
-    "switch": ("light switch", "switch"),
-    "button": ("button",),
-}
 _NAME = re.compile(r"^[a-z0-9_]+$")
 
 
@@ -81,7 +66,7 @@ def _normal(phrase: str) -> str:
 
 
 def _object_name(name: str) -> str:
-    from oe_data.sources.calvin_scene import canonical_object
+    from oe_data.sources.calvin.names import canonical_object
 
     return canonical_object(name) or name.strip().lower().replace(" ", "_")
 
@@ -129,8 +114,16 @@ def merge(base: Mapping[str, Sequence[str]], extra: Mapping[str, Sequence[str]])
     return {obj: tuple(items) for obj, items in out.items() if items}
 
 
-def load_vocabulary(path: str | None = None) -> Vocabulary:
-    """The built-in vocabulary, extended by the user's JSON file when `path` is given."""
+def default_vocabulary() -> dict[str, tuple[str, ...]]:
+    """The vocabulary used when the source gives none: CALVIN's (oe_data/sources/calvin/vocabulary.py)."""
+    from oe_data.sources.calvin.vocabulary import VOCABULARY
+
+    return VOCABULARY
+
+
+def load_vocabulary(path: str | None = None, base: Mapping[str, Sequence[str]] | None = None) -> Vocabulary:
+    """`base` (the source's vocabulary; default_vocabulary() when None), extended by the user's JSON file at `path`."""
+    base = default_vocabulary() if base is None else base
     if path is None:
-        return Vocabulary(BUILTIN)
-    return Vocabulary(merge(BUILTIN, read_vocabulary_file(path)))
+        return Vocabulary(base)
+    return Vocabulary(merge(base, read_vocabulary_file(path)))

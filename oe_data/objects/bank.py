@@ -21,7 +21,7 @@ from oe_data.objects import filters
 from oe_data.objects.filters import BankConfig
 from oe_data.schema import OBJECTS
 from oe_data.shards.files import read_table, write_table
-from oe_data.sources import calvin_scene
+from oe_data.sources.calvin import scene as calvin_scene
 
 STATUSES = ("ok", "flagged", "rejected")
 FRAME_KEYS = ("rgb_static", "scene_obs", "robot_obs")

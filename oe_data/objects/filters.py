@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from oe_data.sources.calvin_scene import Box
+from oe_data.sources.calvin.scene import Box
 
 
 @dataclass(frozen=True)

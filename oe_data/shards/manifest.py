@@ -12,7 +12,7 @@ from oe_data import __version__, layout
 from oe_data.config import ConvertConfig
 from oe_data.errors import ShardError
 from oe_data.plan import Plan
-from oe_data.stats import STAT_KEYS, merge
+from oe_data.stats import merge
 
 CONVENTIONS = {
     "window_end": "inclusive: a window (start, end) covers frames start..end, as CALVIN's reference loaders read info.indx",
@@ -21,7 +21,9 @@ CONVENTIONS = {
 }
 
 
-def build_manifest(split, plan: Plan, config: ConvertConfig, identity: dict, records: list[dict], resource_files: dict) -> dict:
+def build_manifest(split, plan: Plan, config: ConvertConfig, identity: dict, records: list[dict], resource_files: dict,
+                   not_built: dict[str, str] | None = None) -> dict:
+    """The manifest of a finished conversion: the source's own description (`split.metadata()`), config, shards, counts."""
     shards: dict = {"frames": [], "samples": {s: [] for s in config.subsets}, "objects": [], "mcap": []}
     tasks: dict[str, Counter] = {s: Counter() for s in config.subsets}
     skipped: Counter = Counter()
@@ -49,16 +51,7 @@ def build_manifest(split, plan: Plan, config: ConvertConfig, identity: dict, rec
         "format_version": layout.FORMAT_VERSION,
         "tool": {"name": "oe-vla", "version": __version__},
         "identity": identity,
-        "source": {
-            "kind": "calvin",
-            "path": str(Path(split.path).resolve()),
-            "split": split.name,
-            "fingerprint": split.fingerprint,
-            "frames": split.num_frames,
-            "episodes": len(split.episodes),
-            "windows": len(split.windows),
-            "scenes": split.scenes,
-        },
+        "source": split.metadata(),
         "config": config.to_dict(),
         "conventions": CONVENTIONS,
         "plan": {"windows": len(split.windows), "vgr_candidates": plan.vgr_candidates, "frames_needed": int(len(plan.frames))},
@@ -71,6 +64,8 @@ def build_manifest(split, plan: Plan, config: ConvertConfig, identity: dict, rec
             # What the samples drew, from each sample's provenance (e.g. OIF style, font, background).
             "drawn": {s: {k: dict(sorted(v.items())) for k, v in sorted(keys.items())} for s, keys in sorted(drawn.items())},
         },
+        # Subsets asked for that this source cannot make (e.g. VOS without a scene model or detector), and why.
+        **({"not_built": dict(not_built)} if not_built else {}),
         **_oif_section(config),
         "stats": _finite_stats(records),
     }
@@ -87,7 +82,8 @@ def _oif_section(config: ConvertConfig) -> dict:
 
 def _finite_stats(records: list[dict]) -> dict:
     """The merged statistics; a non-finite value (the source is checked when read) is a bug, never written."""
-    stats = {key: merge([r["stats"][key] for r in records]) for key in STAT_KEYS}
+    keys = records[0]["stats"] if records else {}  # one entry per vector of the source, in its order
+    stats = {key: merge([r["stats"][key] for r in records]) for key in keys}
     for key, entry in stats.items():
         for name, values in entry.items():
             if isinstance(values, list) and not np.isfinite(np.asarray(values, dtype=np.float64)).all():

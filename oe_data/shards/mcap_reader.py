@@ -17,15 +17,7 @@ from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
 from oe_data import images
 from oe_data.errors import ShardError
 from oe_data.records import Frame, Sample, Segment
-from oe_data.shards.mcap_writer import (
-    CAMERA_TOPICS,
-    INSTRUCTION_TOPIC,
-    METADATA_NAME,
-    SCENE_OBS_DIM,
-    VECTOR_FIELDS,
-    VECTOR_TOPICS,
-    block_fields,
-)
+from oe_data.shards.mcap_writer import BASE_FIELDS, INSTRUCTION_TOPIC, METADATA_NAME
 
 
 class _JsonDecoderFactory(DecoderFactory):
@@ -41,8 +33,8 @@ class Recording:
     frame_index: np.ndarray  # (n,) int64
     episode: np.ndarray  # (n,) int64
     scene: list[str]
-    images: dict[str, list[bytes]]  # rgb_static / rgb_gripper -> encoded bytes, as in the Arrow frames
-    vectors: dict[str, np.ndarray]  # actions / rel_actions / robot_obs / scene_obs -> (n, dim) float64
+    images: dict[str, list[bytes]]  # camera name (e.g. rgb_static) -> encoded bytes, as in the Arrow frames
+    vectors: dict[str, np.ndarray]  # vector name (e.g. rel_actions) -> (n, dim) float64
     samples: list[Sample]  # in the order of /instruction (by start frame)
     metadata: dict[str, str] = field(default_factory=dict)
 
@@ -55,19 +47,14 @@ class Recording:
             frame_index=int(frame_index),
             episode=int(self.episode[pos]),
             scene=self.scene[pos],
-            rgb_static=images.decode(self.images["rgb_static"][pos]),
-            rgb_gripper=images.decode(self.images["rgb_gripper"][pos]),
-            **{key: self.vectors[key][pos] for key in VECTOR_TOPICS},
+            images={key: images.decode(data[pos]) for key, data in self.images.items()},
+            vectors={key: values[pos] for key, values in self.vectors.items()},
         )
 
 
-def _vector(key: str, msg: dict) -> list[float]:
-    names = VECTOR_FIELDS[key]
-    if key == "scene_obs":
-        names = names + block_fields(msg["scene"])
-        if len(names) != SCENE_OBS_DIM:
-            raise KeyError("scene_obs")
-    return [msg[name] for name in names]
+def _vector(msg: dict) -> list[float]:
+    """A vector message's components, in the order written (every field after the base ones)."""
+    return [value for name, value in msg.items() if name not in BASE_FIELDS]
 
 
 def _sample(msg: dict, pictures: dict[str, bytes]) -> Sample:
@@ -83,11 +70,15 @@ def _sample(msg: dict, pictures: dict[str, bytes]) -> Sample:
                   int(msg["end_frame"]), tuple(segments))
 
 
-def read_mcap(path: str | Path) -> Recording:
-    """Read a whole recording; raises ShardError when it is missing, not MCAP or not one oe-vla wrote."""
+def read_mcap(path: str | Path, source: dict | None = None) -> Recording:
+    """Read a whole recording; raises ShardError when it is missing, not MCAP or not one oe-vla wrote.
+
+    `source` (a manifest's "source" section) names the cameras: images are keyed by camera name (by topic label
+    without it). Vectors are keyed by their topic without the leading /."""
     path = Path(path)
-    camera_keys = {topic: key for key, topic in CAMERA_TOPICS.items()}
-    vector_keys = {topic: key for key, topic in VECTOR_TOPICS.items()}
+    labels = {c.get("label") or c["name"]: c["name"] for c in (source or {}).get("cameras", [])}
+    camera_keys: dict[str, str] = {}
+    vector_keys: dict[str, str] = {}
     rows: dict[int, dict] = {}
     instructions: list[dict] = []
     pictures: dict[str, bytes] = {}
@@ -98,12 +89,16 @@ def read_mcap(path: str | Path) -> Recording:
             metadata = next((dict(m.metadata) for m in reader.iter_metadata() if m.name == METADATA_NAME), {})
             for _schema, channel, message, decoded in reader.iter_decoded_messages(log_time_order=True):
                 topic = channel.topic
+                if topic.startswith("/camera/") and topic not in camera_keys:
+                    camera_keys[topic] = labels.get(topic[len("/camera/"):], topic[len("/camera/"):])
+                elif channel.message_encoding == MessageEncoding.JSON and topic != INSTRUCTION_TOPIC:
+                    vector_keys.setdefault(topic, topic[1:])
                 if topic in camera_keys:
                     rows.setdefault(message.sequence, {})[camera_keys[topic]] = bytes(decoded.data)
                 elif topic in vector_keys:
                     row = rows.setdefault(decoded["frame_index"], {})
                     row |= {"episode": decoded["episode"], "scene": decoded["scene"]}
-                    row[vector_keys[topic]] = _vector(vector_keys[topic], decoded)
+                    row[vector_keys[topic]] = _vector(decoded)
                 elif topic == INSTRUCTION_TOPIC:
                     instructions.append(decoded)
                 elif topic.startswith(INSTRUCTION_TOPIC + "/image/"):
@@ -122,8 +117,9 @@ def read_mcap(path: str | Path) -> Recording:
             frame_index=ids,
             episode=np.array([r["episode"] for r in ordered], dtype=np.int64),
             scene=[r["scene"] for r in ordered],
-            images={key: [r[key] for r in ordered] for key in CAMERA_TOPICS},
-            vectors={key: np.array([r[key] for r in ordered], dtype=np.float64).reshape(len(ids), -1) for key in VECTOR_TOPICS},
+            images={key: [r[key] for r in ordered] for key in camera_keys.values()},
+            vectors={key: np.array([r[key] for r in ordered], dtype=np.float64).reshape(len(ids), -1)
+                     for key in vector_keys.values()},
             samples=[_sample(m, pictures) for m in instructions],
             metadata=metadata,
         )

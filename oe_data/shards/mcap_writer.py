@@ -1,19 +1,22 @@
 """Write one job's frames and samples as a Foxglove-viewable MCAP recording (one file per frame shard).
 
-Channels (log_time = frame_index / 30 s, in ns; CALVIN records at 30 Hz):
+Channels (log_time = frame_index / fps s, in ns, with the source's fps; 30 Hz when it records none), built from
+the source's camera and vector specs:
 
-- `/camera/static`, `/camera/gripper`: `foxglove.CompressedImage` (protobuf, Foxglove's published schema), the
-  frame's encoded bytes as stored in the Arrow shards; the message `sequence` is the frame index.
-- `/actions`, `/rel_actions`, `/robot_obs`, `/scene_obs`: JSON (with a JSON schema), one named field per vector
-  component so that Foxglove's Plot panel can plot `/rel_actions.x` directly, plus `frame_index`, `episode` and
-  `scene`. Block poses in `/scene_obs` are named by colour (`red_block_x`, ...), remapped per scene, because the
-  raw slot order differs between CALVIN scenes; a scene without known geometry keeps slot names (`block0_x`).
+- `/camera/<label>` per camera (CALVIN: `/camera/static`, `/camera/gripper`; the label defaults to the camera's
+  name): `foxglove.CompressedImage` (protobuf, Foxglove's published schema), the frame's encoded bytes as stored in
+  the Arrow shards, frame_id `<label>_camera`; the message `sequence` is the frame index.
+- `/<vector>` per vector (CALVIN: `/actions`, `/rel_actions`, `/robot_obs`, `/scene_obs`): JSON (with a JSON
+  schema), one named field per component (the spec's names, `d<i>` without) so that Foxglove's Plot panel can plot
+  `/rel_actions.x` directly, plus `frame_index`, `episode` and `scene`. A source with a scene model may name
+  components per scene: CALVIN's block poses in `/scene_obs` are named by colour (`red_block_x`, ...), remapped
+  per scene, because the raw slot order differs between scenes; a scene without known geometry keeps slot names.
 - `/instruction`: JSON, one message per sample at its window's start time: sample_id, subset, task,
   source_text, start/end frame, `text` (the instruction as it reads, `<img>` for each image) and `segments` in
   order. A text segment holds its text; an image segment names the channel and `frame_id` of its picture;
   a frame segment (VDL demo frames, the VGR goal) holds the frame index.
 - `/instruction/image/<k>`: `foxglove.CompressedImage` of the k-th picture of an instruction (image
-  segments, and the static-camera image of a referenced frame when that frame lies in this file), at the
+  segments, and the first camera's image of a referenced frame when that frame lies in this file), at the
   sample's start time, `frame_id` = "<sample_id>#<segment position>". Pictures go on their own image channels
   rather than base64 in the JSON so that a person can watch them in Image panels side by side (one panel per
   k) and so that the bytes are stored once, unchanged.
@@ -38,47 +41,38 @@ from mcap_protobuf.schema import register_schema
 
 from oe_data import __version__, images, layout
 from oe_data.config import ConvertConfig
-from oe_data.errors import SourceError
 from oe_data.records import Sample
 from oe_data.shards.files import atomic
-from oe_data.sources.calvin_scene import SCENES, block_slots
 
-FPS = 30
+DEFAULT_FPS = 30
 NS = 1_000_000_000
-CAMERA_TOPICS = {"rgb_static": "/camera/static", "rgb_gripper": "/camera/gripper"}
-CAMERA_FRAMES = {"rgb_static": "static_camera", "rgb_gripper": "gripper_camera"}
-VECTOR_TOPICS = {"actions": "/actions", "rel_actions": "/rel_actions", "robot_obs": "/robot_obs", "scene_obs": "/scene_obs"}
 INSTRUCTION_TOPIC = "/instruction"
 INSTRUCTION_IMAGE_TOPIC = "/instruction/image/{}"
 METADATA_NAME = "oe-vla"
 CHUNK_SIZE = 1 << 20  # bytes of messages per chunk: ~50 frames, small enough to seek, large enough to compress
-
-_POSE = ("x", "y", "z", "euler_x", "euler_y", "euler_z")
-_ACTION_FIELDS = (*_POSE, "gripper")
-_ARTICULATED = ("sliding_door", "drawer", "button", "switch", "lightbulb", "green_led")
-# Field names of each vector channel, in vector order (scene_obs block fields depend on the scene: block_fields).
-VECTOR_FIELDS: dict[str, tuple[str, ...]] = {
-    "actions": _ACTION_FIELDS,
-    "rel_actions": _ACTION_FIELDS,
-    "robot_obs": (*(f"tcp_{p}" for p in _POSE), "gripper_width", *(f"joint_{i}" for i in range(1, 8)), "gripper_action"),
-    "scene_obs": _ARTICULATED,
-}
-SCENE_OBS_DIM = 24
+BASE_FIELDS = ("frame_index", "episode", "scene")  # every vector message's first fields
 
 
-def frame_time(frame_index: int) -> int:
-    """Log time in ns of a frame (30 Hz), rounded to the nearest ns."""
-    return (int(frame_index) * NS + FPS // 2) // FPS
+def camera_topic(camera) -> str:
+    return f"/camera/{camera.label or camera.name}"
 
 
-def block_fields(scene: str) -> tuple[str, ...]:
-    """Names of scene_obs[6:24] in `scene`'s slot order: colour names when the scene's block order is known."""
-    try:
-        slots = block_slots(scene)
-    except (SourceError, KeyError):
-        return tuple(f"block{k}_{p}" for k in range(3) for p in _POSE)
-    by_start = sorted(slots.items(), key=lambda kv: kv[1].start)
-    return tuple(f"{colour}_block_{p}" for colour, _ in by_start for p in _POSE)
+def vector_topic(vector) -> str:
+    return f"/{vector.name}"
+
+
+def vector_fields(vector) -> tuple[str, ...]:
+    """A vector's component names: its spec's, or d0, d1, ..."""
+    return tuple(vector.names) if vector.names else tuple(f"d{i}" for i in range(vector.dim))
+
+
+def frame_time(frame_index: int, fps: float | None = DEFAULT_FPS) -> int:
+    """Log time in ns of a frame, rounded to the nearest ns (exact integer arithmetic for a whole fps)."""
+    fps = fps or DEFAULT_FPS
+    if float(fps).is_integer():
+        fps = int(fps)
+        return (int(frame_index) * NS + fps // 2) // fps
+    return round(int(frame_index) * NS / fps)
 
 
 def image_format(data: bytes) -> str:
@@ -112,16 +106,12 @@ def _json_schema(title: str, properties: dict, description: str = "") -> bytes:
     return json.dumps(schema, sort_keys=True).encode()
 
 
-def _vector_schema(key: str) -> bytes:
+def _vector_schema(vector, scene_model) -> bytes:
     props: dict = {"frame_index": {"type": "integer"}, "episode": {"type": "integer"}, "scene": {"type": "string"}}
-    for name in VECTOR_FIELDS[key]:
+    variants, note = scene_model.field_variants(vector.name) if scene_model is not None else (set(), "")
+    for name in sorted(set(vector_fields(vector)) | variants):
         props[name] = {"type": "number"}
-    note = ""
-    if key == "scene_obs":
-        for name in sorted({n for scene in SCENES for n in block_fields(scene)} | set(block_fields(""))):
-            props[name] = {"type": "number"}
-        note = "block poses named by colour (slots remapped per scene); block{k}_* where the scene is unknown"
-    return _json_schema(f"oe_vla.{key}", props, note)
+    return _json_schema(f"oe_vla.{vector.name}", props, note)
 
 
 INSTRUCTION_SCHEMA = _json_schema(
@@ -162,21 +152,23 @@ def _image(data: bytes, time_ns: int, frame_id: str, fmt: str | None = None) -> 
     return msg.SerializeToString(deterministic=True)
 
 
-def _frame_messages(columns: dict[str, list], codec: str) -> Iterator[tuple]:
+def _frame_messages(columns: dict[str, list], codec: str, source) -> Iterator[tuple]:
     """(log_time, order, sequence, topic, payload) of every frame channel, in frame order."""
-    scenes: dict[str, tuple[str, ...]] = {}
+    model = source.scene_model
+    names: dict[tuple[str, str], tuple[str, ...]] = {}
     for row, fid in enumerate(columns["frame_index"]):
         fid = int(fid)
-        t = frame_time(fid)
+        t = frame_time(fid, source.fps)
         base = {"frame_index": fid, "episode": int(columns["episode"][row]), "scene": str(columns["scene"][row])}
-        for key, topic in CAMERA_TOPICS.items():
-            yield t, 0, fid, topic, _image(columns[key][row], t, CAMERA_FRAMES[key], images.MEDIA_TYPES[codec])
-        for key, topic in VECTOR_TOPICS.items():
-            values = [float(v) for v in columns[key][row]]
-            names = VECTOR_FIELDS[key]
-            if key == "scene_obs":
-                names = names + scenes.setdefault(base["scene"], block_fields(base["scene"]))
-            yield t, 0, fid, topic, _dumps(base | dict(zip(names, values)))
+        for camera in source.cameras:
+            frame_id = f"{camera.label or camera.name}_camera"
+            yield t, 0, fid, camera_topic(camera), _image(columns[camera.name][row], t, frame_id, images.MEDIA_TYPES[codec])
+        for vector in source.vectors:
+            key = (vector.name, base["scene"])
+            if key not in names:
+                names[key] = (model.field_names(*key) if model is not None else None) or vector_fields(vector)
+            values = [float(v) for v in columns[vector.name][row]]
+            yield t, 0, fid, vector_topic(vector), _dumps(base | dict(zip(names[key], values)))
 
 
 def instruction_message(sample: Sample, frame_images: dict[int, bytes]) -> tuple[dict, list[tuple[str, str, bytes]]]:
@@ -208,10 +200,10 @@ def instruction_message(sample: Sample, frame_images: dict[int, bytes]) -> tuple
     return message, pictures
 
 
-def _instruction_messages(samples: list[Sample], frame_images: dict[int, bytes]) -> Iterator[tuple]:
+def _instruction_messages(samples: list[Sample], frame_images: dict[int, bytes], fps: float | None) -> Iterator[tuple]:
     ordered = sorted(enumerate(samples), key=lambda p: (p[1].start_frame, p[0]))
     for seq, (_, sample) in enumerate(ordered):
-        t = frame_time(sample.start_frame)
+        t = frame_time(sample.start_frame, fps)
         message, pictures = instruction_message(sample, frame_images)
         yield t, 1, seq, INSTRUCTION_TOPIC, _dumps(message)
         for topic, frame_id, data in pictures:
@@ -222,20 +214,24 @@ def _max_pictures(samples: list[Sample]) -> int:
     return max((sum(s.text is None for s in sample.instruction) for sample in samples), default=0)
 
 
-def write_mcap(path: Path, columns: dict[str, list], samples: list[Sample], config: ConvertConfig) -> None:
-    """Write one job's recording atomically at `path` (temporary name, fsync, rename)."""
+def write_mcap(path: Path, columns: dict[str, list], samples: list[Sample], config: ConvertConfig, source) -> None:
+    """Write one job's recording atomically at `path` (temporary name, fsync, rename).
+
+    `source` gives the camera and vector specs, the fps and the optional scene model (a Source, or any object
+    with those members)."""
     frame_ids = [int(f) for f in columns["frame_index"]]
-    frame_images = dict(zip(frame_ids, columns["rgb_static"]))
+    frame_images = dict(zip(frame_ids, columns[source.cameras[0].name]))
     with atomic(path) as tmp, open(tmp, "wb") as stream:
         writer = Writer(stream, chunk_size=CHUNK_SIZE, compression=_compression())
         writer.start(profile="", library=f"oe-vla/{__version__} mcap-python/{mcap.__version__}")
         image_schema = register_schema(writer, CompressedImage)
         channels = {}
-        for topic in CAMERA_TOPICS.values():
-            channels[topic] = writer.register_channel(topic, MessageEncoding.Protobuf, image_schema)
-        for key, topic in VECTOR_TOPICS.items():
-            schema = writer.register_schema(f"oe_vla.{key}", SchemaEncoding.JSONSchema, _vector_schema(key))
-            channels[topic] = writer.register_channel(topic, MessageEncoding.JSON, schema)
+        for camera in source.cameras:
+            channels[camera_topic(camera)] = writer.register_channel(camera_topic(camera), MessageEncoding.Protobuf, image_schema)
+        for vector in source.vectors:
+            schema = writer.register_schema(f"oe_vla.{vector.name}", SchemaEncoding.JSONSchema,
+                                            _vector_schema(vector, source.scene_model))
+            channels[vector_topic(vector)] = writer.register_channel(vector_topic(vector), MessageEncoding.JSON, schema)
         schema = writer.register_schema("oe_vla.Instruction", SchemaEncoding.JSONSchema, INSTRUCTION_SCHEMA)
         channels[INSTRUCTION_TOPIC] = writer.register_channel(INSTRUCTION_TOPIC, MessageEncoding.JSON, schema)
         for k in range(_max_pictures(samples)):
@@ -243,8 +239,8 @@ def write_mcap(path: Path, columns: dict[str, list], samples: list[Sample], conf
             channels[topic] = writer.register_channel(topic, MessageEncoding.Protobuf, image_schema)
 
         stream_order = heapq.merge(
-            _frame_messages(columns, config.image_codec),
-            _instruction_messages(samples, frame_images),
+            _frame_messages(columns, config.image_codec, source),
+            _instruction_messages(samples, frame_images, source.fps),
             key=lambda m: (m[0], m[1]),
         )
         for t, _order, seq, topic, payload in stream_order:
@@ -252,9 +248,9 @@ def write_mcap(path: Path, columns: dict[str, list], samples: list[Sample], conf
         writer.add_metadata(
             METADATA_NAME,
             {
-                "format_version": str(layout.FORMAT_VERSION),
+                "format_version": str(layout.MCAP_FORMAT_VERSION),
                 "tool_version": __version__,
-                "fps": str(FPS),
+                "fps": f"{source.fps or DEFAULT_FPS:g}",
                 "image_codec": config.image_codec,
                 "frames": str(len(frame_ids)),
                 "first_frame": str(frame_ids[0]) if frame_ids else "",

@@ -1,4 +1,6 @@
-"""Read a shard set: samples by subset, frames by index (decoded), random access over memory-mapped Arrow."""
+"""Read a shard set: samples by subset, frames by index (decoded), random access over memory-mapped Arrow.
+
+The frames table's columns follow the source's cameras and vectors as the manifest records them (schema.py)."""
 
 from __future__ import annotations
 
@@ -13,9 +15,10 @@ import pyarrow as pa
 from oe_data import images
 from oe_data.errors import ShardError
 from oe_data.records import Frame, Sample, Segment
-from oe_data.schema import FRAMES, IMAGE_CRC, IMAGE_KEYS, OBJECTS, SAMPLES
+from oe_data.schema import OBJECTS, SAMPLES, crc_column, frames_schema
 from oe_data.shards.files import read_table
 from oe_data.shards.manifest import load_manifest
+from oe_data.sources.protocol import CameraSpec, VectorSpec, camera_specs, vector_specs
 
 
 def open_part(root: Path, entry: dict, schema: pa.Schema) -> pa.Table:
@@ -52,6 +55,25 @@ class ShardSet:
         self._sample = functools.lru_cache(maxsize=4096)(self._read_sample)
         self._vector_column = functools.lru_cache(maxsize=64)(self._read_vector_column)
         self._crc_column = functools.lru_cache(maxsize=64)(self._read_crc_column)
+
+    @cached_property
+    def cameras(self) -> tuple[CameraSpec, ...]:
+        """The source's cameras, in observation order (manifest["source"]["cameras"])."""
+        return camera_specs(self.manifest["source"]["cameras"])
+
+    @cached_property
+    def vector_specs(self) -> tuple[VectorSpec, ...]:
+        """The source's vectors (manifest["source"]["vectors"])."""
+        return vector_specs(self.manifest["source"]["vectors"])
+
+    @property
+    def camera_names(self) -> list[str]:
+        return [c.name for c in self.cameras]
+
+    @property
+    def action_key(self) -> str:
+        """The vector a policy outputs (CALVIN rel_actions, LeRobot action)."""
+        return self.manifest["source"]["action"]
 
     @property
     def fingerprint(self) -> str:
@@ -102,7 +124,8 @@ class ShardSet:
 
     @cached_property
     def _frame_parts(self) -> list[pa.Table]:
-        return [open_part(self.root, p, FRAMES) for p in self.manifest["shards"]["frames"]]
+        schema = frames_schema(self.cameras, self.vector_specs)
+        return [open_part(self.root, p, schema) for p in self.manifest["shards"]["frames"]]
 
     @cached_property
     def _frame_lookup(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -143,14 +166,14 @@ class ShardSet:
         table = self._frame_parts[part]
         names = columns or table.column_names
         out = {name: table.column(name)[row].as_py() for name in names}
-        for key in IMAGE_KEYS:
+        for key in self.camera_names:
             if key in out and zlib.crc32(out[key]) != self._crc_column(part, key)[row]:
                 raise ShardError(f"{key} of frame {frame_index} does not match its checksum (corrupt); "
                                  "run `oe-data verify` and reconvert", self._part_path(frame_index), frame_index)
         return out
 
     def _read_crc_column(self, part: int, key: str) -> np.ndarray:
-        return self._frame_parts[part].column(IMAGE_CRC[key]).to_numpy()
+        return self._frame_parts[part].column(crc_column(key)).to_numpy()
 
     def _part_path(self, frame_index: int) -> Path:
         return self.root / self.manifest["shards"]["frames"][self._position(frame_index)[0]]["path"]
@@ -168,12 +191,8 @@ class ShardSet:
             frame_index=r["frame_index"],
             episode=r["episode"],
             scene=r["scene"],
-            rgb_static=self._decode(r["rgb_static"], frame_index, "rgb_static"),
-            rgb_gripper=self._decode(r["rgb_gripper"], frame_index, "rgb_gripper"),
-            actions=np.asarray(r["actions"]),
-            rel_actions=np.asarray(r["rel_actions"]),
-            robot_obs=np.asarray(r["robot_obs"]),
-            scene_obs=np.asarray(r["scene_obs"]),
+            images={name: self._decode(r[name], frame_index, name) for name in self.camera_names},
+            vectors={v.name: np.asarray(r[v.name]) for v in self.vector_specs},
         )
 
     def frames(self, frame_indices) -> list[Frame]:

@@ -1,9 +1,10 @@
 """The interface the pipeline reads a dataset through: what every source (CALVIN, LeRobot, ...) provides.
 
-CalvinSplit predates this protocol and lacks `cameras`, `vectors`, `fps`, `iter_frames` and `metadata`
-(its cameras and vectors are the fixed FRAME_KEYS of calvin.py; plan/job/manifest read its attributes
-directly). The redesign (issue 15) makes the pipeline depend on `Source` alone; until then `missing_members`
-names what an object still lacks.
+plan, job, convert, the manifest, schema, verify, info, preview and the MCAP writer depend on `Source` alone;
+sources are found through oe_data/sources/registry.py. Optional parts: `scene_model` (simulator scene logic:
+object boxes from the recorded state, per-scene names of vector components; None when the source has none,
+e.g. LeRobot) and `vocabulary` (the default VOS object vocabulary {object: phrases}; None: none known).
+`missing_members` names what an object lacks.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ class CameraSpec:
     name: str
     shape: tuple[int, int, int]
     storage: str  # "video", "image" (encoded images in a table) or "array"
+    label: str | None = None  # short name for viewers (MCAP topic /camera/<label>); default: the name
 
 
 @dataclass(frozen=True)
@@ -46,6 +48,20 @@ class EpisodeLike(Protocol):
     end: int
 
     def __len__(self) -> int: ...
+
+
+class SceneModel(Protocol):
+    """A simulator's scene logic: what the scene-state detector and the MCAP writer use."""
+
+    camera: str  # the camera whose image object_boxes are in
+
+    def object_boxes(self, scene: str, arrays: dict[str, np.ndarray]) -> dict: ...  # object -> box in `camera`
+
+    def canonical_object(self, name: str) -> str | None: ...
+
+    def field_names(self, vector: str, scene: str) -> tuple[str, ...] | None: ...  # None: the vector's own names
+
+    def field_variants(self, vector: str) -> tuple[set[str], str]: ...  # every name field_names may give, a note
 
 
 @runtime_checkable
@@ -75,6 +91,12 @@ class Source(Protocol):
     @property
     def fps(self) -> float | None: ...
 
+    @property
+    def scene_model(self) -> SceneModel | None: ...  # simulator scene logic, None without one
+
+    @property
+    def vocabulary(self) -> dict[str, tuple[str, ...]] | None: ...  # default VOS object vocabulary
+
     def scene_of(self, frame: int) -> str: ...
 
     def episode_of(self, frame: int) -> EpisodeLike: ...
@@ -90,6 +112,27 @@ class Source(Protocol):
     def metadata(self) -> dict:
         """Plain data describing the source for the manifest (kind, counts, cameras, vectors, ...)."""
         ...
+
+
+def camera_entry(camera: CameraSpec) -> dict:
+    """A camera spec as plain data for the manifest (its label only where it has one)."""
+    entry = {"name": camera.name, "shape": list(camera.shape), "storage": camera.storage}
+    return entry | ({"label": camera.label} if camera.label else {})
+
+
+def vector_entry(vector: VectorSpec) -> dict:
+    """A vector spec as plain data for the manifest."""
+    return {"name": vector.name, "dim": vector.dim, "names": list(vector.names) if vector.names else None}
+
+
+def camera_specs(entries: Sequence[dict]) -> tuple[CameraSpec, ...]:
+    """The inverse of camera_entry (a manifest's cameras)."""
+    return tuple(CameraSpec(e["name"], tuple(e["shape"]), e["storage"], e.get("label")) for e in entries)
+
+
+def vector_specs(entries: Sequence[dict]) -> tuple[VectorSpec, ...]:
+    """The inverse of vector_entry (a manifest's vectors)."""
+    return tuple(VectorSpec(e["name"], int(e["dim"]), tuple(e["names"]) if e.get("names") else None) for e in entries)
 
 
 def missing_members(obj: object) -> list[str]:

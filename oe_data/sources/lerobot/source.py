@@ -18,7 +18,10 @@ from oe_data.sources.lerobot.images import decode_image
 from oe_data.sources.lerobot.info import INFO, read_info
 from oe_data.sources.lerobot.parquet import check_columns, iter_rows, vector_array
 from oe_data.sources.lerobot.video import TOLERANCE_S, VideoCursor
-from oe_data.sources.protocol import NO_SCENE, CameraSpec, VectorSpec
+from oe_data.sources.protocol import NO_SCENE, CameraSpec, VectorSpec, camera_entry, vector_entry
+
+ACTION = "action"  # LeRobot's feature names for what a policy outputs and for proprioception
+STATE = "observation.state"
 
 
 class LeRobotSource:
@@ -115,23 +118,30 @@ class LeRobotSource:
             digest.update(path.read_bytes())
         return digest.hexdigest()
 
+    scene_model = None  # no simulator scene: VOS needs an open-vocabulary detector
+    vocabulary = None  # no built-in object vocabulary (a --vocabulary file gives one)
+
     def metadata(self) -> dict:
-        """Plain data for the manifest: format, counts, cameras and vectors with their dimensions and names."""
+        """Plain data for the manifest (protocol.py's contract): counts, cameras and vectors with their names."""
+        names = [v.name for v in self.vectors]
         return {
             "kind": "lerobot",
-            "codebase_version": self.info.version,
             "path": str(self.path.resolve()),
-            "split": self.name,
+            "name": self.name,
             "fingerprint": self.fingerprint,
-            "fps": self.fps,
-            "robot_type": self.info.robot_type,
             "frames": self.num_frames,
             "episodes": len(self.episodes),
             "windows": len(self.windows),
-            "tasks": len(self.tasks),
             "scenes": [],
-            "cameras": [{"name": c.name, "shape": list(c.shape), "storage": c.storage} for c in self.cameras],
-            "vectors": [{"name": v.name, "dim": v.dim, "names": list(v.names) if v.names else None} for v in self.vectors],
+            "fps": self.fps,
+            "cameras": [camera_entry(c) for c in self.cameras],
+            "vectors": [vector_entry(v) for v in self.vectors],
+            "action": ACTION if ACTION in names else None,
+            "action_bounds": None,  # normalised with the manifest's statistics
+            "state": STATE if STATE in names else None,
+            "codebase_version": self.info.version,
+            "robot_type": self.info.robot_type,
+            "tasks": len(self.tasks),
         }
 
     # -- frames ---------------------------------------------------------------------------------

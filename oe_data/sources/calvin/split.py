@@ -6,28 +6,23 @@ import bisect
 import hashlib
 import logging
 import zipfile
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
 
 import numpy as np
 
-from oe_data.errors import SourceError
+from oe_data.errors import ConfigError, SourceError
 from oe_data.records import Window
+from oe_data.sources.calvin import shapes
+from oe_data.sources.calvin.shapes import FRAME_KEYS
+from oe_data.sources.protocol import camera_entry, vector_entry
 
 FRAME_PATTERN = "episode_{:07d}.npz"
 ANNOTATIONS = Path("lang_annotations") / "auto_lang_ann.npy"
 VALIDATION_SCENE = "calvin_scene_D"  # every released validation folder is scene D (FACTS §1.6)
 
-# key -> (shape, dtype kind) of every per-frame array the toolkit reads.
-FRAME_KEYS: dict[str, tuple[tuple[int, ...], str]] = {
-    "actions": ((7,), "f"),
-    "rel_actions": ((7,), "f"),
-    "robot_obs": ((15,), "f"),
-    "scene_obs": ((24,), "f"),
-    "rgb_static": ((200, 200, 3), "u"),
-    "rgb_gripper": ((84, 84, 3), "u"),
-}
 SPLITS = ("training", "validation")
 
 
@@ -186,6 +181,44 @@ class CalvinSplit:
     def num_frames(self) -> int:
         return sum(len(e) for e in self.episodes)
 
+    # -- what every source describes (oe_data/sources/protocol.py) -------------------------------
+
+    cameras = shapes.CAMERAS
+    vectors = shapes.VECTORS
+    fps = shapes.FPS
+
+    @property
+    def scene_model(self):
+        from oe_data.sources.calvin.model import CalvinSceneModel
+
+        return CalvinSceneModel()
+
+    @property
+    def vocabulary(self) -> dict[str, tuple[str, ...]]:
+        from oe_data.sources.calvin.vocabulary import VOCABULARY
+
+        return VOCABULARY
+
+    def metadata(self) -> dict:
+        """The manifest's "source" section (the contract of protocol.py; CALVIN adds its split name)."""
+        return {
+            "kind": "calvin",
+            "path": str(self.path.resolve()),
+            "name": self.name,
+            "split": self.name,
+            "fingerprint": self.fingerprint,
+            "frames": self.num_frames,
+            "episodes": len(self.episodes),
+            "windows": len(self.windows),
+            "scenes": self.scenes,
+            "fps": self.fps,
+            "cameras": [camera_entry(c) for c in self.cameras],
+            "vectors": [vector_entry(v) for v in self.vectors],
+            "action": shapes.ACTION,
+            "action_bounds": list(shapes.ACTION_BOUNDS),
+            "state": shapes.STATE,
+        }
+
     def frame_path(self, frame: int) -> Path:
         return self.path / FRAME_PATTERN.format(frame)
 
@@ -239,6 +272,13 @@ class CalvinSplit:
         return out
 
 
+    def iter_frames(self, frames: Sequence[int], keys: Sequence[str] | None = None) -> Iterator[tuple[int, dict[str, np.ndarray]]]:
+        """(frame, arrays) for `frames` in order: each frame file opened and decompressed once."""
+        keys = tuple(FRAME_KEYS) if keys is None else tuple(keys)
+        for frame in frames:
+            yield int(frame), self.read(int(frame), keys)
+
+
 _WARNED: set[Path] = set()
 
 
@@ -265,9 +305,17 @@ def is_split_folder(path: Path) -> bool:
     return (path / "ep_start_end_ids.npy").exists() or any(path.glob("episode_*.npz"))
 
 
-def open_calvin(path: str | Path) -> dict[str, CalvinSplit]:
+def is_calvin_path(path: Path) -> bool:
+    """Whether `path` is a CALVIN split folder or a dataset root holding training/ or validation/."""
+    return path.is_dir() and (is_split_folder(path) or any((path / name).is_dir() for name in SPLITS))
+
+
+def open_calvin(path: str | Path, cameras: Sequence[str] | None = None) -> dict[str, CalvinSplit]:
     """Open a split folder ({name: split}) or a dataset root holding training/ and/or validation/."""
     path = Path(path)
+    names = [c.name for c in shapes.CAMERAS]
+    if cameras is not None and list(cameras) != names:
+        raise ConfigError(f"--cameras: a CALVIN conversion keeps both of its cameras ({', '.join(names)}), in this order", path)
     if not path.exists():
         raise SourceError("does not exist", path)
     if not path.is_dir():

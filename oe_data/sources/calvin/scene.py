@@ -1,196 +1,48 @@
-"""CALVIN scene geometry: the static camera, block-slot order per scene and each object's 2-D box from scene_obs."""
+"""CALVIN scene logic: block-slot order per scene, each object's 3-D extent and 2-D box from scene_obs.
+
+The public face of CALVIN's scene model: it re-exports the names (names.py) and cameras (camera.py) it is built on,
+so that users (the scene-state detector, the object bank, oe_bench) import one module.
+"""
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, replace
-from functools import lru_cache
-from pathlib import Path
 
 import numpy as np
 
 from oe_data.errors import SourceError
-
-DATA_FILE = Path(__file__).with_name("calvin_scene_data.json")
-SCENES = ("calvin_scene_A", "calvin_scene_B", "calvin_scene_C", "calvin_scene_D")
-IMAGE_SIZE = 200  # the static camera renders 200 x 200
-BLOCK_COLOURS = ("red", "blue", "pink")  # the documented scene_obs order, right for scenes B and D only
-BLOCKS = tuple(f"{c}_block" for c in BLOCK_COLOURS)
-ARTICULATED = ("drawer", "slider", "lightbulb", "led", "switch", "button")
-EXTRAS = ("drawer_handle", "slider_handle", "table")
-CALVIN_OBJECTS = BLOCKS + ARTICULATED + EXTRAS
-# Names other code (the geometry facts, task names, annotations) may use for the same objects.
-ALIASES = {
-    "block_red": "red_block",
-    "block_blue": "blue_block",
-    "block_pink": "pink_block",
-    "sliding_door": "slider",
-    "door": "slider",
-    "light_bulb": "lightbulb",
-    "bulb": "lightbulb",
-    "green_led": "led",
-    "table_top": "table",
-}
-# The desk front is at y -0.18 (table_top y min); the camera sees the drawer only in front of it, plus a
-# little of its side: y -0.15 makes the box hold the whole visible mask in the simulator's renders.
-DRAWER_VISIBLE_Y = -0.15
-GRIPPER_RADIUS = 0.06  # m around the tcp..wrist segment that the fingers, hand and wrist cover
-# m from the tcp up the approach axis to the wrist. With these two values, of the calvin_sim_mini block crops
-# the gripper box does not touch, under 1 % are badly occluded (the arm); a shorter segment misses the wrist.
-GRIPPER_HAND = 0.18
-
-
-@lru_cache(maxsize=1)
-def _data() -> dict:
-    return json.loads(DATA_FILE.read_text())
-
-
-def scene_name(scene: str) -> str:
-    """Canonical scene name ("calvin_scene_A") from "calvin_scene_A" or "A"."""
-    name = scene if scene.startswith("calvin_scene_") else f"calvin_scene_{scene}"
-    if name not in SCENES:
-        raise SourceError(f"unknown CALVIN scene {scene!r} (expected one of {', '.join(SCENES)})")
-    return name
-
-
-def canonical_object(name: str) -> str | None:
-    """Canonical object name for `name` (aliases and spaces allowed), or None when it is not a CALVIN object."""
-    key = name.strip().lower().replace(" ", "_")
-    key = ALIASES.get(key, key)
-    return key if key in CALVIN_OBJECTS else None
-
-
-def _scene(scene: str) -> dict:
-    return _data()["scenes"][scene_name(scene)]
-
-
-# -- cameras -----------------------------------------------------------------------------------
-
-
-def look_at(eye, target, up) -> np.ndarray:
-    """Row-major 4x4 view matrix, as pybullet computeViewMatrix builds it (camera looks down -z)."""
-    eye, target, up = (np.asarray(v, dtype=np.float64) for v in (eye, target, up))
-    f = target - eye
-    f /= np.linalg.norm(f)
-    s = np.cross(f, up)
-    s /= np.linalg.norm(s)
-    u = np.cross(s, f)
-    view = np.eye(4)
-    view[0, :3], view[1, :3], view[2, :3] = s, u, -f
-    view[:3, 3] = -view[:3, :3] @ eye
-    return view
-
-
-def perspective(fov_deg: float, aspect: float, near: float, far: float) -> np.ndarray:
-    """Row-major 4x4 OpenGL projection, as pybullet computeProjectionMatrixFOV builds it (vertical fov)."""
-    f = 1.0 / np.tan(np.radians(fov_deg) / 2)
-    proj = np.zeros((4, 4))
-    proj[0, 0], proj[1, 1] = f / aspect, f
-    proj[2, 2] = (far + near) / (near - far)
-    proj[2, 3] = 2 * far * near / (near - far)
-    proj[3, 2] = -1.0
-    return proj
-
-
-def euler_to_matrix(euler) -> np.ndarray:
-    """Rotation matrix of pybullet euler angles (x, y, z): R = Rz @ Ry @ Rx."""
-    x, y, z = (float(a) for a in euler)
-    cx, sx, cy, sy, cz, sz = np.cos(x), np.sin(x), np.cos(y), np.sin(y), np.cos(z), np.sin(z)
-    rx = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
-    ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
-    rz = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
-    return rz @ ry @ rx
-
-
-def quaternion_to_matrix(xyzw) -> np.ndarray:
-    x, y, z, w = (float(a) for a in xyzw)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-
-
-@dataclass(frozen=True)
-class Camera:
-    """A pinhole camera as calvin_env uses it: row-major view/projection, image size, clip planes."""
-
-    view: np.ndarray  # (4, 4) world -> camera (looks down -z)
-    projection: np.ndarray  # (4, 4) camera -> clip
-    width: int
-    height: int
-    near: float
-    far: float
-
-    def to_camera(self, points_xyz) -> np.ndarray:
-        """(..., 3) world points -> (..., 3) camera-frame points."""
-        p = np.asarray(points_xyz, dtype=np.float64)
-        return p @ self.view[:3, :3].T + self.view[:3, 3]
-
-    def depth(self, points_xyz) -> np.ndarray:
-        """Metric distance along the optical axis (what CALVIN's depth images hold)."""
-        return -self.to_camera(points_xyz)[..., 2]
-
-    def project(self, points_xyz) -> np.ndarray:
-        """(..., 3) world points -> (..., 2) continuous pixel coordinates (u = column, v = row)."""
-        cam = self.to_camera(points_xyz)
-        clip = cam @ self.projection[:3, :3].T + self.projection[:3, 3]
-        w = -cam[..., 2]  # the projection's last row is (0, 0, -1, 0)
-        u = (clip[..., 0] / w + 1) / 2 * self.width
-        v = (1 - (clip[..., 1] / w + 1) / 2) * self.height
-        return np.stack([u, v], axis=-1)
-
-
-@lru_cache(maxsize=None)
-def _static_camera() -> Camera:
-    cam = _data()["static_camera"]
-    return Camera(
-        view=np.asarray(cam["view"], dtype=np.float64).reshape(4, 4).T,
-        projection=np.asarray(cam["projection"], dtype=np.float64).reshape(4, 4).T,
-        width=int(cam["width"]),
-        height=int(cam["height"]),
-        near=float(cam["near"]),
-        far=float(cam["far"]),
-    )
-
-
-def static_camera(scene: str) -> Camera:
-    """The static camera of `scene` (identical in A-D, as calvin_env's static.yaml and the renders show)."""
-    scene_name(scene)
-    return _static_camera()
-
-
-def gripper_camera(robot_obs) -> Camera:
-    """The wrist camera at the tcp pose of `robot_obs` (link gripper_cam = tcp pose composed with T_tcp_cam)."""
-    cfg = _data()["gripper_camera"]
-    robot_obs = np.asarray(robot_obs, dtype=np.float64)
-    r_tcp = euler_to_matrix(robot_obs[3:6])
-    t = cfg["T_tcp_cam"]
-    eye = robot_obs[:3] + r_tcp @ np.asarray(t["position"])
-    r_cam = r_tcp @ quaternion_to_matrix(t["orientation_xyzw"])
-    return Camera(
-        view=look_at(eye, eye + r_cam[:, 1], -r_cam[:, 2]),
-        projection=perspective(cfg["fov_deg"], cfg["aspect"], cfg["near"], cfg["far"]),
-        width=int(cfg["width"]),
-        height=int(cfg["height"]),
-        near=float(cfg["near"]),
-        far=float(cfg["far"]),
-    )
-
-
-def project(points_xyz, scene: str) -> np.ndarray:
-    """World points (..., 3) -> continuous pixel coordinates (..., 2) of `scene`'s 200x200 static image."""
-    return static_camera(scene).project(points_xyz)
-
-
-# -- block slots -------------------------------------------------------------------------------
-
+from oe_data.sources.calvin.camera import (  # noqa: F401 (re-exported)
+    Camera,
+    euler_to_matrix,
+    gripper_camera,
+    look_at,
+    perspective,
+    project,
+    quaternion_to_matrix,
+    static_camera,
+)
+from oe_data.sources.calvin.names import (  # noqa: F401 (re-exported)
+    ALIASES,
+    ARTICULATED,
+    BLOCK_COLOURS,
+    BLOCKS,
+    CALVIN_OBJECTS,
+    DATA_FILE,
+    DRAWER_VISIBLE_Y,
+    EXTRAS,
+    GRIPPER_HAND,
+    GRIPPER_RADIUS,
+    IMAGE_SIZE,
+    SCENES,
+    facts,
+    scene_facts,
+    canonical_object,
+    scene_name,
+)
 
 def block_slots(scene: str) -> dict[str, slice]:
     """Colour -> scene_obs slice of that block's pose, in `scene`'s own slot order (A and C differ from B/D)."""
-    blocks = _scene(scene)["blocks"]
+    blocks = scene_facts(scene)["blocks"]
     return {c: slice(*blocks[c]["slot"]) for c in BLOCK_COLOURS}
 
 
@@ -205,35 +57,35 @@ def remap_scene_obs(scene: str, scene_obs) -> np.ndarray:
 
 def block_half_extents(scene: str) -> dict[str, np.ndarray]:
     """Colour -> half-extents (m, block frame) of that block in `scene` (sizes differ per scene)."""
-    blocks = _scene(scene)["blocks"]
+    blocks = scene_facts(scene)["blocks"]
     return {c: np.asarray(blocks[c]["half_extents"], dtype=np.float64) for c in BLOCK_COLOURS}
 
 
 def block_files(scene: str) -> dict[str, str]:
     """Colour -> block URDF (blocks/block_<colour>_<size>.urdf), in `scene`'s scene_obs slot order."""
-    s = _scene(scene)
+    s = scene_facts(scene)
     return {c: s["blocks"][c]["urdf"] for c in s["block_order"]}
 
 
 def camera_settings(name: str) -> dict:
     """calvin_env's settings of the "static" or "gripper" camera (fov, size, clip planes, pose)."""
-    return dict(_data()[f"{name}_camera"])
+    return dict(facts()[f"{name}_camera"])
 
 
 def surfaces(scene: str) -> dict[str, np.ndarray]:
     """Block spawn regions of `scene` (calvin_env scene config): name -> [[x0, y0, z], [x1, y1, z]]."""
-    return {k: np.asarray(v, dtype=np.float64) for k, v in _scene(scene)["surfaces"].items()}
+    return {k: np.asarray(v, dtype=np.float64) for k, v in scene_facts(scene)["surfaces"].items()}
 
 
 def scene_colours(scene: str) -> dict[str, tuple[int, int, int]]:
     """Mean RGB of the desk and of the drawer/sliding-door textures of `scene` (FACTS 5.3)."""
-    s = _scene(scene)
+    s = scene_facts(scene)
     return {"desk": tuple(s["desk_rgb"]), "door": tuple(s["door_rgb"])}
 
 
 def joint_limits(scene: str, obj: str) -> tuple[float, float]:
     """(lower, upper) joint value of an articulated object (slider, drawer, button, switch)."""
-    lim = _scene(scene)["objects"][obj]["joint_limits"]
+    lim = scene_facts(scene)["objects"][obj]["joint_limits"]
     return float(lim[0]), float(lim[1])
 
 
@@ -275,7 +127,7 @@ def block_corners(centre, euler, half_extents) -> np.ndarray:
 
 def object_extents(scene: str, scene_obs) -> dict[str, np.ndarray]:
     """Canonical object -> (8, 3) world corners of its visible 3-D extent for this scene_obs."""
-    s = _scene(scene)
+    s = scene_facts(scene)
     obs = _check_obs(scene_obs, 24, "scene_obs")
     out: dict[str, np.ndarray] = {}
     half = block_half_extents(scene)
@@ -294,7 +146,7 @@ def object_extents(scene: str, scene_obs) -> dict[str, np.ndarray]:
 
 def object_aabb(scene: str, scene_obs, obj: str) -> tuple[np.ndarray, np.ndarray]:
     """World (min, max) of an articulated or fixed object's visual mesh at this scene_obs (a whole link)."""
-    o = _scene(scene)["objects"][obj]
+    o = scene_facts(scene)["objects"][obj]
     q = _joint(o, _check_obs(scene_obs, 24, "scene_obs"))
     return _interp(o, "aabb_min", q), _interp(o, "aabb_max", q)
 
@@ -304,7 +156,7 @@ def anchor(scene: str, scene_obs, obj: str) -> np.ndarray:
     obs = _check_obs(scene_obs, 24, "scene_obs")
     if obj in BLOCKS:
         return obs[block_slots(scene)[obj.split("_")[0]]][:3].copy()
-    o = _scene(scene)["objects"][obj]
+    o = scene_facts(scene)["objects"][obj]
     return _interp(o, "anchor", _joint(o, obs))
 
 
@@ -314,7 +166,7 @@ def block_behind_door(scene: str, scene_obs, colour: str) -> bool:
     On calvin_sim_mini, crops of blocks flagged this way hold under 10 % block colour on average."""
     obs = _check_obs(scene_obs, 24, "scene_obs")
     pose = obs[block_slots(scene)[colour]]
-    slider = _scene(scene)["objects"]["slider"]
+    slider = scene_facts(scene)["objects"]["slider"]
     lo, hi = _interp(slider, "aabb_min", obs[0]), _interp(slider, "aabb_max", obs[0])
     in_cabinet = pose[1] > lo[1] and pose[2] < hi[2]
     return bool(in_cabinet and lo[0] <= pose[0] <= hi[0])
