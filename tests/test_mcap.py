@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -17,7 +18,14 @@ from oe_data.records import Sample, Segment
 from oe_data.shards.mcap_reader import read_mcap
 from oe_data.shards.mcap_writer import frame_time, write_mcap
 from oe_data.shards.reader import ShardSet
+from oe_data.sources.calvin import shapes
+from oe_data.sources.calvin.model import CalvinSceneModel
 from oe_data.sources.calvin.scene import block_slots
+from oe_data.sources.protocol import camera_entry
+
+# What write_mcap needs of a source (its specs, fps, scene model), and what read_mcap needs back (camera names).
+CALVIN = SimpleNamespace(cameras=shapes.CAMERAS, vectors=shapes.VECTORS, fps=shapes.FPS, scene_model=CalvinSceneModel())
+CALVIN_META = {"cameras": [camera_entry(c) for c in shapes.CAMERAS]}
 
 SUBSETS = ("lang", "vdl", "vgr") + (("oif",) if importlib.util.find_spec("oe_data.instructions.oif") else ())
 NS = 1_000_000_000
@@ -66,7 +74,7 @@ def test_round_trip_equals_arrow(converted):
     assert len(parts) == 3  # one recording per frame shard (473 frames, 200 per job)
     seen_frames, seen_samples = [], {}
     for part in parts:
-        rec = read_mcap(converted.root / part["path"])
+        rec = read_mcap(converted.root / part["path"], converted.manifest["source"])
         assert part["rows"] == len(rec.frame_index)
         for pos, fid in enumerate(rec.frame_index.tolist()):
             row = converted.frame_row(fid)
@@ -140,17 +148,17 @@ def test_same_input_same_bytes(sim_mini, tmp_path):
         digests.append([(e["path"], e["sha256"]) for e in manifest["shards"]["mcap"]])
     assert digests[0] == digests[1] and digests[0]
     cols, samples, _, _ = _synthetic()
-    write_mcap(tmp_path / "x.mcap", cols, samples, config)
-    write_mcap(tmp_path / "y.mcap", cols, samples, config)
+    write_mcap(tmp_path / "x.mcap", cols, samples, config, CALVIN)
+    write_mcap(tmp_path / "y.mcap", cols, samples, config, CALVIN)
     assert (tmp_path / "x.mcap").read_bytes() == (tmp_path / "y.mcap").read_bytes()
 
 
 def test_instruction_pictures_round_trip(tmp_path):
     cols, samples, red, blue = _synthetic()
     path = tmp_path / "mcap" / "part-00000.mcap"
-    write_mcap(path, cols, samples, ConvertConfig(format="mcap"))
+    write_mcap(path, cols, samples, ConvertConfig(format="mcap"), CALVIN)
     assert not list(path.parent.glob("*.tmp"))
-    rec = read_mcap(path)
+    rec = read_mcap(path, CALVIN_META)
     assert rec.samples == sorted(samples, key=lambda s: s.start_frame)
     np.testing.assert_array_equal(rec.vectors["scene_obs"], np.stack(cols["scene_obs"]))
     assert rec.metadata["fps"] == "30" and rec.metadata["frames"] == "3"
@@ -170,8 +178,8 @@ def test_instruction_pictures_round_trip(tmp_path):
     assert topic == "/instruction/image/1" and pic.format == "png" and t == frame_time(10)
     assert images.decode(pic.data)[0, 0].tolist() == [0, 0, 255]
     assert pics["vdl-0000001#1"][1].data == cols["rgb_static"][1] and pics["vdl-0000001#1"][1].format == "jpeg"
-    write_mcap(path, cols, samples[:1], ConvertConfig(format="mcap"))  # rewriting replaces the file
-    assert [s.sample_id for s in read_mcap(path).samples] == ["vdl-0000001"]
+    write_mcap(path, cols, samples[:1], ConvertConfig(format="mcap"), CALVIN)  # rewriting replaces the file
+    assert [s.sample_id for s in read_mcap(path, CALVIN_META).samples] == ["vdl-0000001"]
 
 
 def test_bad_files_are_one_line_shard_errors(tmp_path):
@@ -182,7 +190,7 @@ def test_bad_files_are_one_line_shard_errors(tmp_path):
         read_mcap(tmp_path / "junk.mcap")
     assert "\n" not in str(err.value) and "junk.mcap" in str(err.value)
     cols, samples, _, _ = _synthetic()
-    write_mcap(tmp_path / "ok.mcap", cols, samples, ConvertConfig(format="mcap"))
+    write_mcap(tmp_path / "ok.mcap", cols, samples, ConvertConfig(format="mcap"), CALVIN)
     data = (tmp_path / "ok.mcap").read_bytes()
     (tmp_path / "cut.mcap").write_bytes(data[: len(data) // 2])
     with pytest.raises(ShardError, match="cut.mcap"):
