@@ -18,8 +18,9 @@ DETECTORS = {
 OPEN_VOCABULARY = ("owlv2", "grounding-dino")
 
 
-def make_detector(name: str, model: str | None = None, device: str | None = None) -> Detector:
-    """Build the detector `name`; `model` (id or local path) and `device` only for open-vocabulary ones."""
+def make_detector(name: str, model: str | None = None, device: str | None = None, scene_model=None) -> Detector:
+    """Build the detector `name`; `model` (id or local path) and `device` only for open-vocabulary ones, the source's
+    `scene_model` for scene-state (default: CALVIN's)."""
     if name not in DETECTORS:
         raise ConfigError(f"unknown detector '{name}'; choose from {', '.join(DETECTORS)}")
     module, cls = DETECTORS[name].split(":")
@@ -27,7 +28,7 @@ def make_detector(name: str, model: str | None = None, device: str | None = None
     if name not in OPEN_VOCABULARY:
         if model is not None:
             raise ConfigError(f"detector '{name}' takes no model (got --detector-model {model})")
-        return factory()
+        return factory() if scene_model is None else factory(model=scene_model)
     return factory.load(model, device=device)
 
 

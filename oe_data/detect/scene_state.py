@@ -1,21 +1,21 @@
-"""The `scene-state` detector: object boxes from CALVIN's recorded scene_obs and static-camera calibration."""
+"""The `scene-state` detector: object boxes from a source's scene model (CALVIN: recorded scene_obs, camera calibration)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import ClassVar, Sequence
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, Sequence
 
 import numpy as np
 
 from oe_data.detect.base import Detection, FrameContext
 from oe_data.errors import OEError, SourceError
-from oe_data.sources.calvin import scene as calvin_scene
+from oe_data.sources.calvin.model import CalvinSceneModel
 from oe_data.sources.calvin.scene import Box
 
 
 @dataclass
 class SceneStateDetector:
-    """Projects each object's 3-D extent into the static camera; needs no weights and scores every box 1.0."""
+    """Projects each object's 3-D extent into the scene model's camera; needs no weights and scores every box 1.0."""
 
     name: ClassVar[str] = "scene-state"
     needs_weights: ClassVar[bool] = False
@@ -27,11 +27,13 @@ class SceneStateDetector:
     keep_clipped: bool = True
     # Keep blocks known to be hidden behind the sliding door (their crop would show the door).
     keep_hidden: bool = False
+    # The source's scene model (Source.scene_model); CALVIN's, the only simulator source, by default.
+    model: Any = field(default_factory=CalvinSceneModel)
 
     def boxes(self, context: FrameContext) -> dict[str, Box]:
-        """Every CALVIN object's box for one frame, with its clipped / hidden / gripper-overlap flags."""
+        """Every object's box for one frame, with its clipped / hidden / gripper-overlap flags."""
         try:
-            return calvin_scene.object_boxes(context.scene, context.scene_obs, context.robot_obs)
+            return self.model.object_boxes(context.scene, {"scene_obs": context.scene_obs, "robot_obs": context.robot_obs})
         except OEError as exc:
             raise SourceError(exc.problem, exc.path, context.frame_index) from None
 
@@ -50,13 +52,13 @@ class SceneStateDetector:
         objects: Sequence[str],
         contexts: Sequence[FrameContext],
     ) -> list[list[Detection]]:
-        """One box per requested CALVIN object per image; names that are not CALVIN objects get none."""
+        """One box per requested object per image; names that are not objects of the scene model get none."""
         if len(images) != len(contexts):
             raise ValueError(f"{len(images)} images but {len(contexts)} contexts")
-        wanted = list(dict.fromkeys(n for n in map(calvin_scene.canonical_object, objects) if n is not None))
+        wanted = list(dict.fromkeys(n for n in map(self.model.canonical_object, objects) if n is not None))
         out = []
         for image, context in zip(images, contexts):
-            sx, sy = _scale(image)
+            sx, sy = _scale(image, self.model.image_size)
             found = []
             boxes = self.boxes(context)
             for name in wanted:
@@ -65,16 +67,16 @@ class SceneStateDetector:
                     continue
                 x0, y0, x1, y1 = box.as_tuple()
                 x0, y0 = max(x0 - self.pad, 0.0), max(y0 - self.pad, 0.0)
-                x1 = min(x1 + self.pad, float(calvin_scene.IMAGE_SIZE))
-                y1 = min(y1 + self.pad, float(calvin_scene.IMAGE_SIZE))
+                x1 = min(x1 + self.pad, float(self.model.image_size))
+                y1 = min(y1 + self.pad, float(self.model.image_size))
                 found.append(Detection(name, (x0 * sx, y0 * sy, x1 * sx, y1 * sy), 1.0))
             out.append(found)
         return out
 
 
-def _scale(image: np.ndarray | None) -> tuple[float, float]:
-    """Boxes are computed for the 200x200 static image; scale them when the caller passes a resized one."""
+def _scale(image: np.ndarray | None, size: int) -> tuple[float, float]:
+    """Boxes are computed for the model's (size x size) camera image; scale them when the caller passes a resized one."""
     if image is None:
         return 1.0, 1.0
     h, w = np.asarray(image).shape[:2]
-    return w / calvin_scene.IMAGE_SIZE, h / calvin_scene.IMAGE_SIZE
+    return w / size, h / size

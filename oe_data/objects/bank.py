@@ -167,9 +167,9 @@ def detect_crops(split, frames: Sequence[int], objects: Sequence[str], detector:
 def build_crops(split, config: ConvertConfig, detector: Detector | None = None, cfg: BankConfig = BankConfig(),
                 progress: Progress | None = None) -> tuple[list[Crop], Counter]:
     """Every crop of the bank (sorted by object, scene, frame) and the count of filtered boxes per reason."""
-    vocabulary = load_vocabulary(config.vocabulary)
+    vocabulary = load_vocabulary(config.vocabulary, split.vocabulary)  # the source's own vocabulary by default
     objects = vocabulary.objects
-    detector = detector or make_detector(config.detector, config.detector_model)
+    detector = detector or make_detector(config.detector, config.detector_model, scene_model=split.scene_model)
     per_scene = {scene: sample_frames(split, scene, config.objects_per_scene, config.seed) for scene in split.scenes}
     total = sum(len(f) for f in per_scene.values())
 

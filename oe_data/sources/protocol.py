@@ -54,6 +54,7 @@ class SceneModel(Protocol):
     """A simulator's scene logic: what the scene-state detector and the MCAP writer use."""
 
     camera: str  # the camera whose image object_boxes are in
+    image_size: int  # that image's width and height in pixels
 
     def object_boxes(self, scene: str, arrays: dict[str, np.ndarray]) -> dict: ...  # object -> box in `camera`
 
