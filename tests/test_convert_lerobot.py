@@ -20,6 +20,7 @@ from oe_data.config import ConvertConfig  # noqa: E402
 from oe_data.convert import RunOptions, convert  # noqa: E402
 from oe_data.layout import SUBSETS  # noqa: E402
 from oe_data.shards.reader import ShardSet  # noqa: E402
+from oe_data.sources.registry import open_source  # noqa: E402
 from oe_data.verify import verify  # noqa: E402
 
 WRITTEN = Path(__file__).resolve().parents[1] / "fixtures" / "lerobot_written_by_lerobot"
@@ -151,3 +152,20 @@ def test_bad_input_is_one_line_exit_2(tmp_path, case):
     lines = [line for line in result.output.splitlines() if line.startswith("error:")]
     assert len(lines) == 1 and expect in lines[0], result.output
     assert not out.exists() or not (out / "manifest.json").exists()
+
+
+def test_preview_of_the_shards_and_of_the_source(converted, tmp_path):
+    from oe_data.preview import _window_row, preview, sample_row
+
+    mode, ds = converted
+    sample = next(s for s in ds.iter_samples("vdl") if s.start_frame == 14)
+    row = sample_row(ds, sample)
+    np.testing.assert_array_equal(row.static, ds.frame(14).images[CAMERAS[0]])
+    np.testing.assert_array_equal(row.gripper, ds.frame(14).images[CAMERAS[1]])
+    np.testing.assert_array_equal(row.actions, ds.vectors("action", 14, 22))
+    source = open_source(WRITTEN / mode).splits[mode]
+    window = _window_row(source, source.windows[1])
+    np.testing.assert_array_equal(window.actions, _parquet(WRITTEN / mode, "action")[14:23])
+    assert window.title.startswith(f"{mode} window 1 · open the drawer · frames 14–22 (9)")
+    written = preview(WRITTEN / mode, tmp_path / "src.png", n=2) + preview(ds.root, tmp_path / "s.png", subset="lang", n=2)
+    assert [p.name for p in written] == ["src.png", "s.png"] and all(p.stat().st_size > 1000 for p in written)

@@ -166,8 +166,12 @@ def _draw_actions(ax, row: SheetRow, first: bool, last: bool) -> None:
         ax.text(0.5, 0.5, "actions not stored", ha="center", va="center", size=9, color="#888888", transform=ax.transAxes)
         return
     x = row.first_frame + np.arange(len(row.actions))
-    for k, (name, (colour, style)) in enumerate(zip(ACTION_NAMES, ACTION_STYLES)):
+    dims = row.actions.shape[1]  # CALVIN's 7; other sources' actions show their first 7 components, unnormalised
+    names = ACTION_NAMES if dims == len(ACTION_NAMES) else tuple(f"a{k}" for k in range(dims))
+    for k, (name, (colour, style)) in enumerate(zip(names, ACTION_STYLES)):
         ax.plot(x, row.actions[:, k], color=colour, ls=style, lw=1.1 if k < 6 else 1.4, label=name)
+    if (peak := float(np.abs(row.actions).max())) > 1.15:
+        ax.set_ylim(-1.05 * peak, 1.05 * peak)
     ax.set_xlim(x[0], max(x[-1], x[0] + 1))
     if first:
         ax.set_title("rel_actions over the window", size=9, color="#444444")
