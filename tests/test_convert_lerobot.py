@@ -19,6 +19,7 @@ from oe_data import images  # noqa: E402
 from oe_data.config import ConvertConfig  # noqa: E402
 from oe_data.convert import RunOptions, convert  # noqa: E402
 from oe_data.layout import SUBSETS  # noqa: E402
+from oe_data.shards.mcap_reader import read_mcap  # noqa: E402
 from oe_data.shards.reader import ShardSet  # noqa: E402
 from oe_data.sources.registry import open_source  # noqa: E402
 from oe_data.verify import verify  # noqa: E402
@@ -112,6 +113,14 @@ def test_same_bytes_whatever_the_worker_count(tmp_path):
         m = convert(WRITTEN / "video", tmp_path / name, config, RunOptions(workers=workers))["video"]
         digests.append([(e["path"], e["sha256"]) for kind in ("frames", "mcap") for e in m["shards"][kind]])
     assert digests[0] == digests[1] and len(digests[0]) == 8
+    ds = ShardSet(tmp_path / "one")  # the recordings hold the same frames and vectors as the Arrow shards
+    rec = read_mcap(ds.root / ds.manifest["shards"]["mcap"][1]["path"], ds.manifest["source"])
+    assert list(rec.images) == CAMERAS and list(rec.vectors) == ["observation.state", "action"]
+    for pos, fid in enumerate(rec.frame_index.tolist()):
+        row = ds.frame_row(fid)
+        assert all(rec.images[cam][pos] == row[cam] for cam in CAMERAS)
+        np.testing.assert_array_equal(rec.vectors["action"][pos], row["action"])
+    assert rec.metadata["fps"] == "10"
 
 
 def test_generated_v21_layout_converts(tmp_path):

@@ -32,7 +32,7 @@ class LeRobotEpisode:
 def _read_parquet(path: Path, columns: list[str] | None = None) -> pa.Table:
     file = open_parquet(path, columns or [], what="file")
     try:
-        return file.read(columns=columns)
+        return file.read(columns=columns, use_threads=False)  # small tables: a thread pool only adds scheduling
     except (pa.ArrowException, OSError) as exc:
         raise SourceError(f"cannot be read as parquet ({exc})", path) from None
 

@@ -55,7 +55,7 @@ class LeRobotSource:
     def _task_runs(self, rel: Path) -> list[tuple[int, int, int, int]]:
         """(episode_index, task_index, first index, last index) for each run of rows with one episode and task."""
         path = self.path / rel
-        table = check_columns(self.info, path).read(columns=["index", "episode_index", "task_index"])
+        table = check_columns(self.info, path).read(columns=["index", "episode_index", "task_index"], use_threads=False)
         idx, ep, task = (table.column(c).to_numpy() for c in ("index", "episode_index", "task_index"))
         if len(idx) and np.any(np.diff(idx) != 1):
             row = int(np.flatnonzero(np.diff(idx) != 1)[0]) + 1
