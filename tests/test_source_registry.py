@@ -11,7 +11,7 @@ import pytest
 
 from fixtures import CALVIN_TINY
 from oe_data.errors import SourceError
-from oe_data.sources.protocol import Source, missing_members
+from oe_data.sources.protocol import METADATA_KEYS, Source, missing_members
 from oe_data.sources.registry import SOURCES, SourceRef, detect, open_source
 
 WRITTEN = Path(__file__).resolve().parents[1] / "fixtures" / "lerobot_written_by_lerobot"
@@ -21,11 +21,11 @@ FIXTURES = {
     "lerobot": (WRITTEN / "video", ["video"], False),
 }
 CONTRACT = {"kind", "path", "name", "fingerprint", "frames", "episodes", "windows", "scenes", "fps", "cameras",
-            "vectors", "action", "action_bounds", "state"}
+            "vectors", "action", "action_bounds", "state"}  # COMMON.md's contract, written out
 
 
 def test_every_registered_source_has_a_fixture():
-    assert set(FIXTURES) == set(SOURCES)
+    assert set(FIXTURES) == set(SOURCES) and set(METADATA_KEYS) == CONTRACT
 
 
 def _needs(kind: str) -> None:
@@ -43,7 +43,7 @@ def test_source_contract(kind):
     for source in opened.splits.values():
         assert isinstance(source, Source) and missing_members(source) == []
         meta = json.loads(json.dumps(source.metadata()))  # plain data
-        assert CONTRACT <= set(meta) and meta["kind"] == kind
+        assert list(meta)[: len(METADATA_KEYS)] == list(METADATA_KEYS) and meta["kind"] == kind
         assert meta["frames"] == source.num_frames and meta["windows"] == len(source.windows)
         assert [c["name"] for c in meta["cameras"]] == [c.name for c in source.cameras]
         assert [v["dim"] for v in meta["vectors"]] == [v.dim for v in source.vectors]

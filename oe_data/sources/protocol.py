@@ -111,8 +111,16 @@ class Source(Protocol):
         ...
 
     def metadata(self) -> dict:
-        """Plain data describing the source for the manifest (kind, counts, cameras, vectors, ...)."""
+        """The manifest's "source" section, plain data: every key of METADATA_KEYS, then kind-specific extras."""
         ...
+
+
+# manifest["source"]: kind ("calvin" | "lerobot"), path, name, fingerprint, frames, episodes, windows, scenes, fps
+# (null: unknown), cameras (camera_entry, observation order), vectors (vector_entry), action (the vector a policy
+# outputs), action_bounds ([lo, hi] when already normalised, null: normalise with the manifest's stats), state
+# (proprioception, or null).
+METADATA_KEYS = ("kind", "path", "name", "fingerprint", "frames", "episodes", "windows", "scenes", "fps", "cameras",
+                 "vectors", "action", "action_bounds", "state")
 
 
 def camera_entry(camera: CameraSpec) -> dict:

@@ -58,7 +58,6 @@ class Opened:
     kind: str
     splits: dict[str, Source]
     is_root: bool
-    options: tuple[tuple[str, Any], ...] = ()
 
     def ref(self, name: str) -> SourceRef:
         return SourceRef.of(self.splits[name])
@@ -86,16 +85,12 @@ def open_source(path: str | Path, **options: Any) -> Opened:
     """Open the source at `path` ({split: Source}); options (e.g. cameras) go to the plug-in's open."""
     kind = detect(path)
     plugin = SOURCES[kind]
-    given = tuple(sorted((k, v) for k, v in options.items() if v is not None))
-    splits = plugin.function(plugin.open)(Path(path), **dict(given))
+    splits = plugin.function(plugin.open)(Path(path), **{k: v for k, v in options.items() if v is not None})
     is_root = plugin.root == "split" and not (len(splits) == 1 and Path(next(iter(splits.values())).path) == Path(path))
-    return Opened(kind, splits, is_root, given)
+    return Opened(kind, splits, is_root)
 
 
 @lru_cache(maxsize=4)
 def _reopen(ref: SourceRef) -> Source:
     plugin = SOURCES[ref.kind]
-    path = Path(ref.path)
-    if plugin.root == "split":
-        return plugin.function(plugin.open)(path, **dict(ref.options))[ref.split]
-    return next(iter(plugin.function(plugin.open)(path, **dict(ref.options)).values()))
+    return plugin.function(plugin.open)(Path(ref.path), **dict(ref.options))[ref.split]

@@ -205,7 +205,6 @@ class CalvinSplit:
             "kind": "calvin",
             "path": str(self.path.resolve()),
             "name": self.name,
-            "split": self.name,
             "fingerprint": self.fingerprint,
             "frames": self.num_frames,
             "episodes": len(self.episodes),
@@ -217,6 +216,7 @@ class CalvinSplit:
             "action": shapes.ACTION,
             "action_bounds": list(shapes.ACTION_BOUNDS),
             "state": shapes.STATE,
+            "split": self.name,
         }
 
     def frame_path(self, frame: int) -> Path:
