@@ -83,3 +83,15 @@ def test_unknown_input_names_the_path_and_what_was_looked_for(tmp_path):
     assert str(tmp_path) in text and "CALVIN split folder" in text and "meta/info.json" in text
     with pytest.raises(SourceError, match="does not exist"):
         open_source(tmp_path / "nope")
+
+
+def test_frame_record_names_cameras_and_vectors():
+    from oe_data.records import Frame
+
+    frame = Frame(3, 0, "", {"top": np.zeros((2, 2, 3), np.uint8)}, {"action": np.arange(4.0)})
+    assert frame.top.shape == (2, 2, 3) and frame.action.tolist() == [0, 1, 2, 3]
+    assert [img.shape for img in frame.observation] == [(2, 2, 3)]
+    again = pickle.loads(pickle.dumps(frame))
+    assert again.frame_index == 3 and np.array_equal(again.action, frame.action)
+    with pytest.raises(AttributeError, match="no camera or vector 'rgb_static'"):
+        frame.rgb_static  # noqa: B018
