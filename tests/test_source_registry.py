@@ -95,3 +95,19 @@ def test_frame_record_names_cameras_and_vectors():
     assert again.frame_index == 3 and np.array_equal(again.action, frame.action)
     with pytest.raises(AttributeError, match="no camera or vector 'rgb_static'"):
         frame.rgb_static  # noqa: B018
+
+
+def test_calvin_frames_schema_is_format_2s():
+    """The frames schema built from CALVIN's specs is exactly the one format 2 fixed by hand (so shards stay byte-identical)."""
+    import pyarrow as pa
+
+    from oe_data.schema import frames_schema
+    from oe_data.sources.calvin import shapes
+
+    binary = [pa.field(n, pa.binary(), nullable=False) for n in ("rgb_static", "rgb_gripper")]
+    crcs = [pa.field(f"{n}_crc32", pa.uint32(), nullable=False) for n in ("rgb_static", "rgb_gripper")]
+    vectors = [pa.field(n, pa.list_(pa.float64(), d), nullable=False)
+               for n, d in (("actions", 7), ("rel_actions", 7), ("robot_obs", 15), ("scene_obs", 24))]
+    expected = pa.schema([pa.field("frame_index", pa.int64(), nullable=False), pa.field("episode", pa.int32(), nullable=False),
+                          pa.field("scene", pa.string(), nullable=False), *binary, *crcs, *vectors])
+    assert frames_schema(shapes.CAMERAS, shapes.VECTORS).equals(expected, check_metadata=True)
