@@ -5,7 +5,6 @@ from __future__ import annotations
 from collections import Counter
 from pathlib import Path
 
-from oe_data import layout
 from oe_data.shards.manifest import load_manifest, looks_like_shard_set, shard_roots
 from oe_data.sources.registry import open_source
 

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import importlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
@@ -39,7 +39,7 @@ class SourceRef:
     kind: str
     path: str  # the split's own path
     split: str
-    options: tuple[tuple[str, Any], ...] = field(default=())
+    options: tuple[tuple[str, Any], ...] = ()  # keyword options of the plug-in's open (e.g. cameras)
 
     def open(self) -> Source:
         return _reopen(self)
