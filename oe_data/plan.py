@@ -10,7 +10,7 @@ import numpy as np
 from oe_data.config import ConvertConfig
 from oe_data.subsets import registry
 from oe_data.subsets.base import SEGMENTS, PlanItem
-from oe_data.sources.calvin import CalvinSplit
+from oe_data.sources.protocol import Source
 
 
 def subset_key(subset: str) -> int:
@@ -33,7 +33,7 @@ class Plan:
         return sum(1 for item in self.items if item.subset == subset)
 
 
-def make_plan(split: CalvinSplit, config: ConvertConfig) -> Plan:
+def make_plan(split: Source, config: ConvertConfig) -> Plan:
     windows = split.windows
     items: list[PlanItem] = []
     candidates = 0

@@ -13,7 +13,7 @@ from oe_bench.sim_render import CameraMove, SimRenderer, draw_move, moved_pose
 from oe_bench.suite import open_suite, suite_info
 from oe_data import images
 from oe_data.errors import ConfigError
-from oe_data.sources import calvin_scene
+from oe_data.sources.calvin import scene as calvin_scene
 
 # calvin_env and ../shared: skipped without them, failed instead in CI (tests/conftest.py `missing`).
 pytestmark = [pytest.mark.sim, pytest.mark.usefixtures("calvin_env_installed")]

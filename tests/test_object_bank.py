@@ -19,7 +19,7 @@ from oe_data.objects.bank import Crop, build_bank, load_bank, read_objects, samp
 from oe_data.objects.filters import PoolConfig
 from oe_data.schema import OBJECTS
 from oe_data.shards.files import sha256
-from oe_data.sources import calvin_scene
+from oe_data.sources.calvin import scene as calvin_scene
 from oe_data.sources.calvin import CalvinSplit
 
 CONFIG = ConvertConfig(subsets=("lang", "vos"))

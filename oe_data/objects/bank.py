@@ -23,7 +23,7 @@ from oe_data.objects.filters import PoolConfig
 from oe_data.objects.pool import ObjectPool
 from oe_data.schema import OBJECTS
 from oe_data.shards.files import read_table, write_table
-from oe_data.sources import calvin_scene
+from oe_data.sources.calvin import scene as calvin_scene
 
 STATUSES = ("ok", "flagged", "rejected")
 FRAME_KEYS = ("rgb_static", "scene_obs", "robot_obs")
@@ -173,9 +173,9 @@ def detect_crops(split, frames: Sequence[int], objects: Sequence[str], detector:
 def build_crops(split, config: ConvertConfig, detector: Detector | None = None, cfg: PoolConfig = PoolConfig(),
                 progress: Progress | None = None) -> tuple[list[Crop], Counter]:
     """Every crop of the bank (sorted by object, scene, frame) and the count of filtered boxes per reason."""
-    vocabulary = load_vocabulary(config.vocabulary)
+    vocabulary = load_vocabulary(config.vocabulary, split.vocabulary)  # the source's own vocabulary by default
     objects = vocabulary.objects
-    detector = detector or make_detector(config.detector, config.detector_model)
+    detector = detector or make_detector(config.detector, config.detector_model, scene_model=split.scene_model)
     per_scene = {scene: sample_frames(split, scene, config.objects_per_scene, config.seed) for scene in split.scenes}
     total = sum(len(f) for f in per_scene.values())
 
