@@ -10,6 +10,7 @@ import pyarrow as pa
 import pytest
 
 from oe_bench import kit as kit_module
+from oe_bench import sim_render
 from oe_bench.build_config import BuildConfig, subtask_rng
 from oe_bench.rows import build_sequence, row_builder
 from oe_bench.sequences import eval_sequences
@@ -83,7 +84,7 @@ def kit():
     """A base-level suite kit of the fixture, without calvin_env (the fixture cannot build it): VGR goals are
     dataset frames, as with --allow-fallback."""
     mp = pytest.MonkeyPatch()
-    mp.setattr(kit_module, "sim_available", lambda: False)
+    mp.setattr(sim_render, "sim_available", lambda: False)
     config = BuildConfig(num_sequences=2, allow_fallback=True)
     plan = {s: eval_sequences(2) for s in config.subsets}
     try:
