@@ -13,6 +13,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TaskProgressC
 
 from cli.failures import is_data_failure, one_line
 from oe_data.errors import ConfigError, OEWarning
+from oe_data.pairs import parse_pairs  # noqa: F401  (cli.data parses --fraction with it)
 
 console = Console(stderr=True)
 
@@ -63,27 +64,6 @@ def progress_bar(unit: str = "frames"):
 
     with bar:
         yield update
-
-
-def parse_pairs(text: str | None, what: str) -> dict[str, float]:
-    """Parse 'a=1,b=0.5' (or a bare number, applied to every key by the caller as '*')."""
-    if not text:
-        return {}
-    out = {}
-    for part in text.split(","):
-        part = part.strip()
-        if "=" in part:
-            key, value = part.split("=", 1)
-        else:
-            key, value = "*", part
-        key = key.strip()
-        if key in out:
-            raise ConfigError(f"{what}: {'a bare number' if key == '*' else repr(key)} is given twice; give each once")
-        try:
-            out[key] = float(value)
-        except ValueError:
-            raise ConfigError(f"{what}: '{part}' is not NAME=NUMBER") from None
-    return out
 
 
 def split_list(text: str) -> tuple[str, ...]:

@@ -5,7 +5,6 @@ from __future__ import annotations
 import hashlib
 from collections import Counter
 from collections.abc import Callable, Iterator
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -20,6 +19,7 @@ from oe_bench.sim_render import AZIMUTH_DEG, DISTANCE_SCALE, ELEVATION_DEG
 from oe_bench.suite import SuiteSequence
 from oe_data import __version__, outdir
 from oe_data.errors import ConfigError, SourceError
+from oe_data.executors import Given, check_options, make_executor
 from oe_data.sources.calvin import CalvinSplit, open_calvin
 
 Progress = Callable[[str, str, int, int], None]
@@ -105,30 +105,21 @@ def source_identity(src: Path, splits: dict[str, CalvinSplit]) -> dict:
     }
 
 
-_WORKER_KIT: Kit | None = None
 CHUNK = 8  # sequences per worker task
 
 
-def _init_worker(kit: Kit) -> None:
-    global _WORKER_KIT
-    _WORKER_KIT = kit
-
-
-def _build_chunk(job: tuple[str, list[EvalSequence]], kit: Kit | None = None) -> list[SuiteSequence]:
+def _build_chunk(kit: Kit, job: tuple[str, list[EvalSequence]]) -> list[SuiteSequence]:
     type_, chains = job
-    kit = kit or _WORKER_KIT
     return [build_sequence(kit, seq, type_) for seq in chains]
 
 
 def _rows(kit: Kit, plan: dict[str, list[EvalSequence]], workers: int) -> Iterator[SuiteSequence]:
     """Every row, type by type in plan order; the same rows whatever `workers` (each subtask has its own seed)."""
     jobs = [(t, chains[i:i + CHUNK]) for t, chains in plan.items() for i in range(0, len(chains), CHUNK)]
-    if workers <= 1:
-        for job in jobs:
-            yield from _build_chunk(job, kit)
-        return
-    with ProcessPoolExecutor(workers, initializer=_init_worker, initargs=(kit,)) as pool:
-        for rows in pool.map(_build_chunk, jobs):
+    # Forked workers start from the driver's prepared kit, its simulator included: a simulator rebuilt in a fresh
+    # process renders other bytes than the one prepare() has used. Rows come back in job order.
+    with make_executor("local", workers, state=Given(kit), start="fork") as executor:
+        for rows in executor.map(_build_chunk, jobs):
             yield from rows
 
 
@@ -139,8 +130,7 @@ def build_suite(src: str | Path, out: str | Path, config: BuildConfig = BuildCon
     `workers` > 1 renders rows in that many processes; the output bytes do not depend on it.
     """
     src, out = Path(src), Path(out)
-    if workers < 1:
-        raise ConfigError(f"workers must be at least 1, got {workers}")
+    check_options("local", workers)
     # The output-folder rules (kind, lock, only our own files removed) live in oe_data/outdir.py.
     with outdir.claim(out, suite.KIND, "suite", lock=False) as claim:
         if claim.state == "complete" and not overwrite:

@@ -10,6 +10,7 @@ from typing import Sequence
 import numpy as np
 
 from oe_data.errors import ConfigError
+from oe_data.shards.files import write_text
 
 N_BINS = 256
 ACTION_DIM = 7
@@ -130,7 +131,7 @@ class ActionTokenizer:
                    tuple(d.get("binary_dims", ())), d.get("source", "unit"))
 
     def save(self, path: str | Path) -> None:
-        Path(path).write_text(json.dumps(self.to_dict(), indent=1) + "\n")
+        write_text(Path(path), json.dumps(self.to_dict(), indent=1) + "\n")
 
     @classmethod
     def load(cls, path: str | Path) -> "ActionTokenizer":

@@ -7,6 +7,8 @@ import shutil
 from pathlib import Path
 
 from oe_data.errors import ConfigError
+from oe_data.shards import files
+from oe_data.shards.files import write_json  # noqa: F401  (the run's JSON files: atomic, fsynced)
 
 RUN_JSON = "run.json"  # config, stage, shard fingerprint: written when the run starts
 METRICS = "metrics.jsonl"  # one JSON object per logged step / evaluation
@@ -53,10 +55,8 @@ def resolve(path: str | Path) -> Path:
 
 
 def commit(tmp: Path, final: Path) -> None:
-    """Rename a fully written checkpoint folder into place (a crash leaves only the .tmp folder)."""
-    if final.exists():
-        shutil.rmtree(final)
-    tmp.rename(final)
+    """Move a fully written checkpoint folder into place, fsynced (a crash leaves only the .tmp folder)."""
+    files.commit(tmp, final)
 
 
 def prune(run: Path, keep: int) -> None:
@@ -68,12 +68,6 @@ def prune(run: Path, keep: int) -> None:
 
 def read_state(ckpt: Path) -> dict:
     return json.loads((Path(ckpt) / TRAINER_STATE).read_text())
-
-
-def write_json(path: Path, obj: object) -> None:
-    tmp = path.with_name(path.name + TMP_SUFFIX)
-    tmp.write_text(json.dumps(obj, indent=1, sort_keys=True) + "\n")
-    tmp.replace(path)
 
 
 def read_metrics(run: Path) -> list[dict]:
@@ -96,7 +90,7 @@ def truncate_metrics(run: Path, step: int) -> None:
     if not path.is_file():
         return
     kept = [line for line in path.read_text().splitlines() if line.strip() and _step_of(line) <= step]
-    path.write_text("".join(line + "\n" for line in kept))
+    files.write_text(path, "".join(line + "\n" for line in kept))
 
 
 def _step_of(line: str) -> float:

@@ -9,6 +9,7 @@ import cv2
 import numpy as np
 
 from oe_data.errors import ConfigError
+from oe_data.pairs import parse_pairs
 from oe_train.action_tokenizer import ActionTokenizer
 from oe_train.prompt import Example, Part, Turn, instruction_prompt
 
@@ -196,22 +197,12 @@ def parse_weights(text: str | None, present: list[str]) -> dict[str, float]:
     """`lang=1,vos=0.5` -> {subset: weight}; None -> every present subset at weight 1. Zero drops a subset."""
     if text is None or not text.strip():
         return {s: 1.0 for s in present}
-    weights: dict[str, float] = {}
-    for part in text.split(","):
-        part = part.strip()
-        if not part:
-            continue
-        name, sep, value = part.partition("=")
-        name = name.strip()
-        try:
-            weight = float(value) if sep else 1.0
-        except ValueError:
-            raise ConfigError(f"--subsets: '{part}' is not NAME=WEIGHT") from None
+    weights = parse_pairs(text, "--subsets", bare="name", value="WEIGHT")
+    for name, weight in weights.items():
         if name not in present:
             raise ConfigError(f"--subsets: unknown subset '{name}' (the shard set has {', '.join(present)})")
         if not weight >= 0 or weight == float("inf"):
-            raise ConfigError(f"--subsets: weight of '{name}' must be a finite number >= 0, got {value}")
-        weights[name] = weight
+            raise ConfigError(f"--subsets: weight of '{name}' must be a finite number >= 0, got {weight:g}")
     weights = {s: w for s, w in weights.items() if w > 0}
     if not weights:
         raise ConfigError("--subsets: every weight is zero")

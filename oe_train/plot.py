@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from oe_data.errors import ConfigError
+from oe_data.shards.files import atomic
 from oe_train import checkpoint
 
 
@@ -24,8 +25,11 @@ def plot_run(run: str | Path, out: str | Path | None = None) -> Path:
     run = Path(run)
     fig = figure(run)
     out = Path(out) if out else run / checkpoint.PLOT
-    fig.savefig(out)
-    plt.close(fig)
+    try:
+        with atomic(out) as tmp:
+            fig.savefig(tmp, format="png")
+    finally:
+        plt.close(fig)
     return out
 
 

@@ -1,24 +1,22 @@
-"""Where rollouts run: one env per worker, in this process, in a spawn process pool, or as Ray actors.
-Each executor yields result dicts as sequences finish (in any order); the caller merges them in sequence order."""
+"""What an eval worker does: one env and one policy per worker, kept for every sequence it runs; the workers are
+those of oe_data/executors.py (in this process, a spawn process pool, or Ray actors)."""
 
 from __future__ import annotations
 
-import multiprocessing as mp
-import os
 import statistics
-import threading
 import time
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from contextlib import contextmanager
+from functools import partial
 from pathlib import Path
-from typing import Iterator
+from typing import Iterable, Iterator
 
 from oe_bench.evaluate import report as reports
 from oe_bench.evaluate.observation import LazyObservation
 from oe_bench.evaluate.policy import action_space_of, as_chunk
 from oe_bench.evaluate.rollout import RolloutConfig, SequenceSpec, run_sequence, start_subtask
 from oe_bench.evaluate.video import VideoRecorder, video_name
-from oe_data.errors import ConfigError, OEError
+from oe_data.errors import OEError
+from oe_data.executors import make_executor
 
 
 # -- one env worker: the same class in-process, in a pool process and as a Ray actor -----------------------------
@@ -113,130 +111,35 @@ def unwrap(reply: tuple[str, object]):
     return value
 
 
-# -- executors: each yields result dicts as sequences finish ------------------------------------------------------
+# -- jobs on the one executor abstraction (oe_data/executors.py): each worker's state is its EnvWorker -------------
 
 
-class InProcess:
-    def __init__(self, worker_args: tuple):
-        self.worker = EnvWorker(*worker_args)
-
-    def calibrate(self, seq, steps):
-        return unwrap(self.worker.calibrate(seq, steps))
-
-    def run(self, items) -> Iterator[dict]:
-        for seq, record in items:
-            yield unwrap(self.worker.run(seq, record))
-
-    def close(self):
-        self.worker.close()
+def make_worker(worker_args: tuple) -> EnvWorker:
+    """The state of one executor worker: an EnvWorker with its env and policy built (a bad setting fails here)."""
+    worker = EnvWorker(*worker_args)
+    unwrap(worker.warm())
+    return worker
 
 
-_POOL_WORKER: EnvWorker | None = None
+def run_item(worker: EnvWorker, item: tuple[SequenceSpec, bool]) -> dict:
+    """One sequence rolled out by this worker's env: its result dict."""
+    return unwrap(worker.run(*item))
 
 
-def _pool_call(worker_args: tuple, method: str, *args):
-    global _POOL_WORKER
-    if _POOL_WORKER is None:
-        _POOL_WORKER = EnvWorker(*worker_args)
-    return getattr(_POOL_WORKER, method)(*args)
-
-
-def _pool_init(driver: int) -> None:
-    # A worker dies with its driver (SIGTERM or SIGKILL leave it no time to stop the pool): else each would idle on,
-    # holding its env, since the pool's queues never tell a waiting worker that the other end is gone.
-    threading.Thread(target=_exit_with, args=(driver,), daemon=True, name="exit-with-driver").start()
-    # One env per core: keep numeric libraries from starting their own thread pools in every worker.
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-    try:
-        import torch
-
-        torch.set_num_threads(1)
-    except ImportError:
-        pass
-
-
-def _exit_with(driver: int, every_s: float = 0.5) -> None:
-    while os.getppid() == driver:
-        time.sleep(every_s)
-    os._exit(1)
-
-
-class Pool:
-    """A spawn process pool; each process builds its env once and keeps it for every sequence it runs."""
-
-    def __init__(self, worker_args: tuple, workers: int):
-        self.args = worker_args
-        self.workers = workers
-        self.pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_pool_init,
-                                        initargs=(os.getpid(),))
-        # The pool starts processes on demand; one warm-up per worker starts them all (and builds their envs) at once.
-        for future in [self.pool.submit(_pool_call, self.args, "warm") for _ in range(workers)]:
-            unwrap(future.result())
-
-    def calibrate(self, seq, steps):
-        return unwrap(self.pool.submit(_pool_call, self.args, "calibrate", seq, steps).result())
-
-    def run(self, items) -> Iterator[dict]:
-        items = iter(items)
-        running = set()
-        while True:
-            while len(running) < 2 * self.workers:
-                nxt = next(items, None)
-                if nxt is None:
-                    break
-                running.add(self.pool.submit(_pool_call, self.args, "run", *nxt))
-            if not running:
-                return
-            finished, running = wait(running, return_when=FIRST_COMPLETED)
-            for future in finished:
-                yield unwrap(future.result())
-
-    def close(self):
-        self.pool.shutdown(cancel_futures=True)
-
-
-class RayActors:
-    """One env per Ray actor; sequences are handed to whichever actor is free (ray.util.ActorPool)."""
-
-    def __init__(self, worker_args: tuple, workers: int):
-        import ray
-        from ray.util import ActorPool
-
-        actor = ray.remote(num_cpus=1)(EnvWorker)
-        self.ray = ray
-        # Actors beyond the cluster's CPUs would stay pending forever, and the sequences handed to them with them.
-        self.workers = max(1, min(workers, int(ray.cluster_resources().get("CPU", workers))))
-        self.actors = [actor.remote(*worker_args) for _ in range(self.workers)]
-        for reply in ray.get([a.warm.remote() for a in self.actors]):
-            unwrap(reply)
-        self.pool = ActorPool(self.actors)
-
-    def calibrate(self, seq, steps):
-        return unwrap(self.ray.get(self.actors[0].calibrate.remote(seq, steps)))
-
-    def run(self, items) -> Iterator[dict]:
-        for reply in self.pool.map_unordered(lambda a, item: a.run.remote(*item), list(items)):
-            yield unwrap(reply)
-
-    def close(self):
-        for a in self.actors:
-            self.ray.kill(a)
+def calibrate(worker: EnvWorker, seq: SequenceSpec, steps: int) -> dict:
+    return unwrap(worker.calibrate(seq, steps))
 
 
 @contextmanager
-def ray_session(address: str | None, num_cpus: int):
-    """Use the running Ray (or connect to `address`); start a local instance only when neither exists."""
-    try:
-        import ray
-    except ImportError:
-        raise ConfigError("--executor ray needs ray: pip install 'oe-vla[ray]'") from None
-    started = False
-    if not ray.is_initialized():
-        kwargs = {"address": address} if address else {"num_cpus": num_cpus, "include_dashboard": False}
-        ray.init(log_to_driver=False, **kwargs)
-        started = True
-    try:
-        yield ray
-    finally:
-        if started:
-            ray.shutdown()
+def env_workers(worker_args: tuple, kind: str, workers: int, address: str | None) -> Iterator:
+    """The executor whose workers each own one env: in this process for one local worker, else a spawn process
+    pool or one Ray actor each. Every worker builds its env and policy before the first sequence is handed out."""
+    with make_executor(kind, workers, address, state=partial(make_worker, worker_args)) as executor:
+        executor.warm()
+        yield executor
+
+
+def results(executor, items: Iterable[tuple[SequenceSpec, bool]]) -> Iterator[dict]:
+    """Result dicts as sequences finish (in any order); the caller merges them in sequence order."""
+    for _item, result in executor.map_unordered(run_item, items):
+        yield result

@@ -9,7 +9,7 @@ from typing import Mapping, Sequence
 
 from oe_bench.evaluate.rollout import HORIZON, SequenceResult, sequence_order
 from oe_bench.evaluate.stats import summarize
-from oe_data.shards.files import atomic
+from oe_data.shards.files import atomic, write_text
 
 REPORT_FORMAT = "oe-bench-eval/1"
 RESULTS_JSON = "results.json"
@@ -149,12 +149,6 @@ def bar_plot(report: dict, path: Path) -> None:
             fig.savefig(tmp, format="png", metadata={"Software": None})  # no version string: same report, same bytes
     finally:
         plt.close(fig)
-
-
-def write_text(path: Path, text: str) -> None:
-    """Write `text` atomically (temporary name, fsync, rename)."""
-    with atomic(path) as tmp:
-        tmp.write_text(text)
 
 
 def write_report(out: Path, report: dict) -> dict[str, Path]:

@@ -14,7 +14,7 @@ from typing import Callable, Sequence
 from oe_bench.evaluate import report as reports
 from oe_bench.evaluate.calvin import CalvinEnvSpec, require_calvin_env, resolve_render, validation_dir
 from oe_bench.evaluate.estimate import Estimate
-from oe_bench.evaluate.executors import InProcess, Pool, RayActors, ray_session
+from oe_bench.evaluate import executors as env_executors
 from oe_bench.evaluate.inputs import Selection, load_inputs, parse_range
 from oe_bench.evaluate.policy import HTTPFactory, ReplayFactory, is_servable, parse_policy
 from oe_bench.evaluate.rollout import EP_LEN, HORIZON, RolloutConfig, SequenceResult, SequenceSpec
@@ -22,8 +22,9 @@ from oe_bench.evaluate.serving import local_policy_server, ray_policy_server
 from oe_bench.evaluate.stats import average_length, chain_rates
 from oe_bench.evaluate.video import FORMATS
 from oe_data.errors import ConfigError
+from oe_data.executors import check_options, ray_session
+from oe_data.shards.files import write_text
 
-EXECUTORS = ("local", "ray")
 RUN_JSON = "run.json"  # what this output folder evaluates: checked on --resume
 LOG = "sequences.jsonl"  # one finished sequence per line, appended as results arrive (the resume point)
 TIMING_JSON = "timing.json"  # wall time and throughput: kept apart so the report never depends on them
@@ -47,10 +48,7 @@ class RunOptions:
     max_batch: int = 32  # largest batch of concurrent act calls the policy server forms
 
     def __post_init__(self) -> None:
-        if self.executor not in EXECUTORS:
-            raise ConfigError(f"unknown --executor '{self.executor}'; choose {', '.join(EXECUTORS)}")
-        if self.workers < 1:
-            raise ConfigError(f"--workers must be at least 1, got {self.workers}")
+        check_options(self.executor, self.workers)
         if self.videos < 0:
             raise ConfigError(f"--videos must be >= 0, got {self.videos}")
         if self.video_format not in FORMATS:
@@ -143,7 +141,7 @@ def run_evaluation(sequences: Sequence[SequenceSpec], types: Sequence[str], env_
                 timing["estimate"] = estimate.to_dict()
                 emit("estimate", {"estimate": estimate, "text": estimate.text()})
             with open(log_path, "a") as log:
-                for d in executor.run(items):
+                for d in env_executors.results(executor, items):
                     log.write(json.dumps(d) + "\n")
                     log.flush()
                     os.fsync(log.fileno())
@@ -186,7 +184,7 @@ def _todo(sequences: Sequence[SequenceSpec], done: dict, videos: int) -> list[tu
 
 def _estimate(executor, items: list, workers: int, rollout: RolloutConfig, calibrate_steps: int) -> Estimate:
     """The run's time, from a few env steps and policy calls timed on the first sequence."""
-    cal = executor.calibrate(items[0][0], calibrate_steps)
+    cal = executor.call(env_executors.calibrate, items[0][0], calibrate_steps)
     subtasks = sum(len(seq.subtasks) for seq, _ in items) / len(items)
     return Estimate(len(items), workers, cal["step_s"], cal["act_s"], cal["steps_per_call"], cal["reset_s"],
                     rollout.max_steps, subtasks)
@@ -201,24 +199,21 @@ def _open_executor(stack: ExitStack, env_factory, policy_factory, rollout, optio
         raise ConfigError("--serve-policy needs a model policy (a run directory); scripted and http policies "
                           "run as they are")
     url = None
-    if options.executor == "ray":
-        ray = stack.enter_context(ray_session(options.ray_address, options.workers))
-        if serve:
+    if serve:
+        if options.executor == "ray":  # the model in one actor; the session stays open for the env actors
+            ray = stack.enter_context(ray_session(options.ray_address, options.workers))
             url = stack.enter_context(ray_policy_server(ray, policy_factory, options.max_batch))
-            policy_factory = HTTPFactory(url)
-        executor = RayActors((env_factory, policy_factory, rollout, video_dir, options.video_format), options.workers)
-    else:
-        if serve:
+        else:
             url = stack.enter_context(local_policy_server(policy_factory, options.max_batch))
-            policy_factory = HTTPFactory(url)
-        args = (env_factory, policy_factory, rollout, video_dir, options.video_format)
-        executor = InProcess(args) if options.workers == 1 else Pool(args, options.workers)
-    stack.callback(executor.close)
+        policy_factory = HTTPFactory(url)
+    args = (env_factory, policy_factory, rollout, video_dir, options.video_format)
+    executor = stack.enter_context(env_executors.env_workers(args, options.executor, options.workers,
+                                                             options.ray_address))
     return executor, url
 
 
 def _write_json(path: Path, data: dict) -> None:
-    reports.write_text(path, json.dumps(data, indent=1, default=str) + "\n")
+    write_text(path, json.dumps(data, indent=1, default=str) + "\n")
 
 
 # -- from the command line's options ------------------------------------------------------------------------------

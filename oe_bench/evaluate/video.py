@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import cv2
 import numpy as np
 
 from oe_data.errors import ConfigError
+from oe_data.shards.files import commit
 
 FORMATS = ("mp4", "gif")
 FPS = 30  # CALVIN's control rate
@@ -86,5 +86,5 @@ class VideoRecorder:
             self._gif[0].save(self._tmp, save_all=True, append_images=self._gif[1:], loop=0,
                               duration=int(1000 * GIF_STRIDE / FPS))
             self._gif = []
-        os.replace(self._tmp, self.path)
+        commit(self._tmp, self.path)
         return self.path
