@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import multiprocessing
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -11,6 +9,7 @@ import numpy as np
 
 from oe_bench.demos import Demo
 from oe_bench.sim_render import SimRenderer
+from oe_data.executors import in_fresh_process
 from oe_data.sources.calvin import CalvinSplit
 
 
@@ -62,5 +61,4 @@ def replay_fresh(dataset: str | Path, demos: list[Demo], vdl_frames: int) -> lis
     """Replays in a newly spawned process, in the given order: physics then depends on nothing run before."""
     # A replay's last digits depend on what the same pybullet world simulated earlier (~1e-5 m), enough to move
     # a few rendered pixels; a fresh process per build keeps two builds byte-identical.
-    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
-        return pool.submit(_replay_many, str(dataset), demos, vdl_frames).result()
+    return in_fresh_process(_replay_many, str(dataset), demos, vdl_frames)

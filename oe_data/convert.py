@@ -15,7 +15,7 @@ import numpy as np
 
 from oe_data import layout, outdir
 from oe_data.environment import environment
-from oe_data.outdir import Claim, identity_diff, remove_own_temporaries
+from oe_data.outdir import remove_own_temporaries
 from oe_data.config import ConvertConfig
 from oe_data.errors import ConfigError, ShardError
 from oe_data.executors import make_executor
@@ -57,27 +57,6 @@ def make_jobs(split: CalvinSplit, plan: Plan, out: Path, config: ConvertConfig) 
     ]
 
 
-def _resume_check(claim: Claim, identity: dict, resume: bool) -> bool:
-    """Whether the folder already holds this complete shard set; ShardError when it cannot be written or resumed."""
-    if claim.state == "complete":
-        before = claim.manifest.get("identity") or {}
-        if resume and before == identity:
-            claim.tidy([layout.JOBS_DIR])
-            return True
-        diff = identity_diff(before, identity)
-        raise ShardError("already holds a complete shard set" + (f" that differs in {', '.join(diff)}" if diff else "")
-                         + "; choose another --out or delete it", claim.path)
-    if claim.state == "interrupted":
-        if not resume:
-            raise ShardError("holds an interrupted conversion; pass --resume to continue it, or delete the folder",
-                             claim.path)
-        diff = identity_diff(claim.pending.get("identity") or {}, identity)
-        if diff:
-            raise ShardError(f"holds an interrupted conversion that differs in {', '.join(diff)}; cannot --resume it: "
-                             "rerun with the same source, config and environment, or use another --out", claim.path)
-    return False
-
-
 def convert_split(
     split: CalvinSplit,
     out: Path,
@@ -99,7 +78,7 @@ def convert_split(
     identity = {"source_fingerprint": split.fingerprint, "config_digest": config.digest(),
                 "format_version": layout.FORMAT_VERSION, "environment": environment(config)}
     with outdir.claim(out, layout.MANIFEST_KIND, "shard set") as claim:
-        if _resume_check(claim, identity, run.resume):
+        if claim.resume(identity, run.resume, "conversion", [layout.JOBS_DIR]):
             return load_manifest(out)
         if claim.state == "fresh":
             claim.start(identity)

@@ -318,6 +318,15 @@ def _check_reachable(address: str, timeout: float = 3.0) -> None:
                           "(ray start --head) or fix the address") from None
 
 
+def in_fresh_process(fn: Callable, *args):
+    """fn(*args) in a newly spawned worker process (one that dies with the driver): nothing run here before affects it."""
+    executor = PoolExecutor(1)
+    try:
+        return executor.call(fn, *args)
+    finally:
+        executor.close()
+
+
 def check_options(kind: str, workers: int) -> None:
     """One-line errors for an unknown executor kind or a worker count below one."""
     if kind not in EXECUTORS:

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable, Iterator
 
-from oe_data.errors import ConfigError, OEWarning
+from oe_data.errors import ConfigError, OEWarning, ShardError
 from oe_data.shards.files import TMP_SUFFIX, write_json
 
 PENDING = ".oe-pending.json"  # {"kind", "identity"}: written when a run starts writing, removed after its commit
@@ -87,6 +87,27 @@ class Claim:
         remove_own_temporaries(self.path)
         self.commit(cleanup)
 
+    def resume(self, identity: dict, resume: bool, run: str, cleanup: Iterable[str] = ()) -> bool:
+        """Check a resumable writer's identity against the folder's: True when it already holds this complete
+        output (found again on --resume, tidied); ShardError, naming what differs, when it may not be written."""
+        if self.state == "complete":
+            before = self.manifest.get("identity") or {}
+            if resume and before == identity:
+                self.tidy(cleanup)
+                return True
+            diff = identity_diff(before, identity)
+            raise ShardError(f"already holds a complete {self.what}" + (f" that differs in {', '.join(diff)}" if diff
+                             else "") + "; choose another --out or delete it", self.path)
+        if self.state == "interrupted":
+            if not resume:
+                raise ShardError(f"holds an interrupted {run}; pass --resume to continue it, or delete the folder",
+                                 self.path)
+            diff = identity_diff(self.pending.get("identity") or {}, identity)
+            if diff:
+                raise ShardError(f"holds an interrupted {run} that differs in {', '.join(diff)}; cannot --resume it: "
+                                 "rerun with the same source, config and environment, or use another --out", self.path)
+        return False
+
 
 def _read_json(path: Path) -> object:
     try:
@@ -105,6 +126,30 @@ def identity_diff(before: dict, now: dict, prefix: str = "") -> list[str]:
         elif a != b:
             out.append(f"{prefix}{key} ({a!r} -> {b!r})" if not isinstance(a, (dict, list)) else f"{prefix}{key}")
     return out
+
+
+def read_identity(path: Path, what: str) -> dict:
+    """The JSON object a run folder keeps its identity in (e.g. run.json); ConfigError when it cannot be read."""
+    try:
+        data = json.loads(Path(path).read_text())
+        if not isinstance(data, dict):
+            raise ValueError("not a JSON object")
+    except (OSError, ValueError) as exc:  # JSONDecodeError and UnicodeDecodeError are ValueErrors
+        raise ConfigError(f"cannot be read as a {what} ({exc}); use another --out", path) from None
+    return data
+
+
+def refuse_differences(diff: list[str], path: Path, what: str) -> None:
+    """--resume of a run that differs from the folder's in `diff` (names from identity_diff): a ConfigError."""
+    if diff:
+        raise ConfigError(f"--resume: {what} differs from the one in the folder in {', '.join(diff)}; use the same "
+                          "settings or another --out", path)
+
+
+def is_empty(path: Path) -> bool:
+    """Missing, or an empty folder (a path that is a file is not empty)."""
+    path = Path(path)
+    return not path.exists() or (path.is_dir() and not any(path.iterdir()))
 
 
 def listed_files(manifest: object) -> list[str]:

@@ -5,7 +5,6 @@ Every process runs each phase, in this order, from oe_train.loop.train; --resume
 
 from __future__ import annotations
 
-import json
 import os
 import random
 from dataclasses import dataclass, replace
@@ -15,6 +14,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from oe_data import outdir
 from oe_data.errors import ConfigError
 from oe_train import checkpoint, model as models
 from oe_train.action_tokenizer import ActionTokenizer
@@ -44,18 +44,17 @@ def _check_run(cfg: TrainConfig, fingerprint: str) -> tuple[TrainConfig, Path | 
     if cfg.resume:
         if not run_json.is_file():
             raise ConfigError(f"--resume: no {checkpoint.RUN_JSON} here; not a run directory", run)
-        saved = json.loads(run_json.read_text())
+        saved = outdir.read_identity(run_json, "run description")
         filled = {k: saved["config"][k] for k in ("lr", "warmup_steps") if getattr(cfg, k) is None}
         if cfg.max_steps is None and cfg.epochs is None:
             filled["max_steps"] = saved["config"]["max_steps"]
         cfg = replace(cfg, **filled)
         diff = cfg.differences(TrainConfig.from_dict(saved["config"]))
-        if diff:
-            raise ConfigError(f"--resume: options differ from the saved run ({', '.join(diff)})", run)
-        if saved["fingerprint"] != fingerprint:
-            raise ConfigError("--resume: the shard set is not the one this run was trained on (fingerprint)", run)
+        if saved.get("fingerprint") != fingerprint:
+            diff.append("the shard set (fingerprint)")
+        outdir.refuse_differences(diff, run, "this run")
         return cfg, checkpoint.latest(run)
-    if run.exists() and (not run.is_dir() or any(run.iterdir())):
+    if not outdir.is_empty(run):
         raise ConfigError("run directory exists; pass --resume to continue it or choose another --out", run)
     return cfg, None
 

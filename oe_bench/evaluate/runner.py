@@ -21,6 +21,7 @@ from oe_bench.evaluate.rollout import EP_LEN, HORIZON, RolloutConfig, SequenceRe
 from oe_bench.evaluate.serving import local_policy_server, ray_policy_server
 from oe_bench.evaluate.stats import average_length, chain_rates
 from oe_bench.evaluate.video import FORMATS
+from oe_data import outdir
 from oe_data.errors import ConfigError
 from oe_data.executors import check_options, ray_session
 from oe_data.shards.files import write_text
@@ -83,18 +84,11 @@ def _drop_partial_line(path: Path) -> None:
 
 
 def _check_run(out: Path, identity: dict, resume: bool) -> None:
+    """The folder's identity (run.json) on --resume, or a folder holding no earlier results; then run.json."""
     run_file, log = out / RUN_JSON, out / LOG
     if resume and run_file.is_file():
-        try:
-            before = json.loads(run_file.read_text())
-            if not isinstance(before, dict):
-                raise ValueError("not a JSON object")
-        except (OSError, ValueError) as exc:  # JSONDecodeError and UnicodeDecodeError are ValueErrors
-            raise ConfigError(f"cannot be read as a run description ({exc}); use another --out", run_file) from None
-        diff = [k for k in identity if before.get(k) != identity[k]]
-        if diff:
-            raise ConfigError(f"--resume: this run differs from the one in the folder in {', '.join(diff)}; "
-                              "use the same settings or another --out", run_file)
+        before = outdir.read_identity(run_file, "run description")
+        outdir.refuse_differences(outdir.identity_diff(before, identity), run_file, "this run")
         return
     if not resume and log.is_file() and log.stat().st_size:
         raise ConfigError("holds results of an earlier evaluation; pass --resume to continue it, or another --out",
