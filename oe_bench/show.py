@@ -3,18 +3,16 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
 from pathlib import Path
 
 import cv2
 import numpy as np
-from matplotlib import font_manager
-from PIL import Image, ImageDraw, ImageFont
+from PIL import Image, ImageDraw
 
 from oe_bench.sim_render import CameraMove
 from oe_bench.suite import Subtask, Suite, SuiteError, SuiteSequence
 from oe_data import images
-from oe_data.shards.files import atomic
+from oe_data.render.sheet import font, save_png, wrap_words
 
 CELL_W = 330  # px per subtask column
 LABEL_W = 70  # px of the type column
@@ -25,13 +23,6 @@ FONT_PX = 15
 IMAGE_H = {"vos": 64, "oif": 190, "vgr": 190, "vdl": 74}
 DEFAULT_IMAGE_H = 96
 INK, GREY, WARN, RULE, PAPER = (20, 20, 20), (110, 110, 110), (190, 40, 30), (205, 205, 205), (255, 255, 255)
-
-
-@lru_cache(maxsize=4)
-def _font(size: int, bold: bool = False) -> ImageFont.FreeTypeFont:
-    # DejaVu ships with Matplotlib, so the sheet looks the same on every machine.
-    path = font_manager.findfont(font_manager.FontProperties(family="DejaVu Sans", weight="bold" if bold else "normal"))
-    return ImageFont.truetype(path, size)
 
 
 @dataclass
@@ -63,14 +54,14 @@ def _scaled(rgb: np.ndarray, height: int, max_w: int) -> np.ndarray:
 
 def _flow(tokens: list[str | np.ndarray], width: int, image_h: int) -> tuple[list[_Item], int]:
     """Greedy line filling of words and images; returns the items and the height used."""
-    font = _font(FONT_PX)
-    space = int(font.getlength(" "))
+    face = font(FONT_PX)
+    space = int(face.getlength(" "))
     items: list[_Item] = []
     x = y = 0
     line_h = LINE
     for token in tokens:
         if isinstance(token, str):
-            w, h, image = int(font.getlength(token)), LINE, None
+            w, h, image = int(face.getlength(token)), LINE, None
         else:
             image = _scaled(token, image_h, width)
             w, h = image.shape[1], image.shape[0]
@@ -117,18 +108,6 @@ def _note(subtask: Subtask, type_: str) -> str:
     return " · ".join(parts)
 
 
-def _wrap_words(text: str, width: int, font) -> list[str]:
-    lines, line = [], ""
-    for word in text.split():
-        trial = f"{line} {word}".strip()
-        if line and font.getlength(trial) > width:
-            lines.append(line)
-            line = word
-        else:
-            line = trial
-    return lines + ([line] if line else [])
-
-
 def sequence_sheet(suite: Suite, sequence_id: int, types: list[str] | None = None) -> Image.Image:
     """The sheet of one sequence: a header with the initial state, one column per subtask, one row per type."""
     types = types or [t for t in suite.types if sequence_id in suite.sequence_ids(t)]
@@ -156,7 +135,7 @@ def goal_sheet(base: Suite, hard: Suite, sequence_id: int) -> Image.Image:
 def _sheet(title: str, rows: list[tuple[str, str, SuiteSequence]]) -> Image.Image:
     """Rows of (label, type, chain) under a header with the initial state and one column per subtask."""
     first = rows[0][2]
-    small, bold, font = _font(12), _font(FONT_PX, bold=True), _font(FONT_PX)
+    small, bold, face = font(12), font(FONT_PX, bold=True), font(FONT_PX)
     width = LABEL_W + len(first.subtasks) * CELL_W + PAD
 
     # Lay out every cell first, to know each row's height.
@@ -165,20 +144,20 @@ def _sheet(title: str, rows: list[tuple[str, str, SuiteSequence]]) -> Image.Imag
         cells = []
         for sub in seq.subtasks:
             items, h = _flow(_tokens(sub), CELL_W - 2 * PAD, IMAGE_H.get(type_, DEFAULT_IMAGE_H))
-            note = _wrap_words(_note(sub, type_), CELL_W - 2 * PAD, small)
+            note = wrap_words(_note(sub, type_), CELL_W - 2 * PAD, small)
             cells.append((items, h, note))
         laid.append((label, cells, max(h + 15 * len(n) for _, h, n in cells) + 2 * PAD + 6))
 
     state = ", ".join(f"{k}={v}" for k, v in first.initial_state.items())
     header_h = 62
-    heads = [_wrap_words(f"{i + 1}. {s.task}", CELL_W - 2 * PAD, bold) + _wrap_words(f'"{s.source_text}"', CELL_W - 2 * PAD, small)
+    heads = [wrap_words(f"{i + 1}. {s.task}", CELL_W - 2 * PAD, bold) + wrap_words(f'"{s.source_text}"', CELL_W - 2 * PAD, small)
              for i, s in enumerate(first.subtasks)]
     heads_h = max(len(h) for h in heads) * 17 + PAD
     height = header_h + heads_h + sum(h for _, _, h in laid) + PAD
     sheet = Image.new("RGB", (width, height), PAPER)
     draw = ImageDraw.Draw(sheet)
-    draw.text((PAD, 8), title, font=_font(18, bold=True), fill=INK)
-    for n, line in enumerate(_wrap_words(f"initial state: {state}", width - 2 * PAD, small)):
+    draw.text((PAD, 8), title, font=font(18, bold=True), fill=INK)
+    for n, line in enumerate(wrap_words(f"initial state: {state}", width - 2 * PAD, small)):
         draw.text((PAD, 34 + 15 * n), line, font=small, fill=GREY)
     y = header_h
     for i, lines in enumerate(heads):
@@ -191,7 +170,7 @@ def _sheet(title: str, rows: list[tuple[str, str, SuiteSequence]]) -> Image.Imag
         draw.text((PAD, y + PAD), type_, font=bold, fill=INK)
         for i, (items, h, note) in enumerate(cells):
             x0, y0 = LABEL_W + i * CELL_W + PAD, y + PAD
-            _draw_items(sheet, draw, items, x0, y0, font)
+            _draw_items(sheet, draw, items, x0, y0, face)
             for n, line in enumerate(note):
                 draw.text((x0, y0 + h + 6 + 15 * n), line, font=small, fill=WARN if "fallback" in line else GREY)
         y += row_h
@@ -201,7 +180,7 @@ def _sheet(title: str, rows: list[tuple[str, str, SuiteSequence]]) -> Image.Imag
     return sheet
 
 
-def _draw_items(sheet: Image.Image, draw: ImageDraw.ImageDraw, items: list[_Item], x0: int, y0: int, font) -> None:
+def _draw_items(sheet: Image.Image, draw: ImageDraw.ImageDraw, items: list[_Item], x0: int, y0: int, face) -> None:
     # Words are drawn at the bottom of their line, so that "take the [img] and" reads along one baseline.
     lines: dict[int, int] = {}
     for it in items:
@@ -214,20 +193,12 @@ def _draw_items(sheet: Image.Image, draw: ImageDraw.ImageDraw, items: list[_Item
             sheet.paste(Image.fromarray(img), (x0 + it.x, base - img.shape[0]))
             draw.rectangle([x0 + it.x - 1, base - img.shape[0] - 1, x0 + it.x + img.shape[1], base], outline=RULE)
         else:
-            draw.text((x0 + it.x, base - LINE + 1), it.word, font=font, fill=INK)
-
-
-def save_sheet(image: Image.Image, path: str | Path) -> Path:
-    """Write the sheet atomically as PNG (no metadata, so the same sequence gives the same bytes)."""
-    path = Path(path)
-    with atomic(path) as tmp:
-        image.save(tmp, format="PNG", optimize=False)
-    return path
+            draw.text((x0 + it.x, base - LINE + 1), it.word, font=face, fill=INK)
 
 
 def show(suite: Suite, sequence_id: int, out: str | Path, types: list[str] | None = None,
          compare: Suite | None = None) -> Path:
     """Draw the sheet of `sequence_id` into `out` (PNG); with `compare`, the base-vs-hard goal sheet."""
     if compare is not None:
-        return save_sheet(goal_sheet(suite, compare, sequence_id), out)
-    return save_sheet(sequence_sheet(suite, sequence_id, types), out)
+        return save_png(goal_sheet(suite, compare, sequence_id), out)
+    return save_png(sequence_sheet(suite, sequence_id, types), out)

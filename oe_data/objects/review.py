@@ -4,18 +4,18 @@ from __future__ import annotations
 
 from collections import Counter
 from dataclasses import dataclass
-from functools import lru_cache
 from pathlib import Path
 from typing import Iterable, Sequence
 
 import pyarrow as pa
 import pyarrow.compute as pc
-from PIL import Image, ImageDraw, ImageFont
+from PIL import Image, ImageDraw
 
 from oe_data import images, layout
 from oe_data.errors import ConfigError, ShardError
 from oe_data.objects.bank import STATUSES, Crop, read_objects
-from oe_data.shards.files import atomic, write_json, write_table
+from oe_data.render.sheet import font, save_png
+from oe_data.shards.files import write_json, write_table
 from oe_data.shards.manifest import load_manifest
 
 STATUS_COLOURS = {"ok": (46, 160, 67), "flagged": (230, 140, 0), "rejected": (210, 40, 40)}
@@ -41,13 +41,6 @@ def read_crops(root: str | Path) -> list[Crop]:
 # -- contact sheet ----------------------------------------------------------------------------------
 
 
-@lru_cache(maxsize=4)
-def _font(size: int) -> ImageFont.FreeTypeFont:
-    from matplotlib import font_manager  # ships DejaVu Sans, so the sheet looks the same everywhere
-
-    return ImageFont.truetype(font_manager.findfont("DejaVu Sans"), size)
-
-
 @dataclass(frozen=True)
 class SheetLayout:
     columns: int = 8
@@ -69,11 +62,11 @@ def _tile(crop: Crop, lay: SheetLayout) -> Image.Image:
     draw = ImageDraw.Draw(tile)
     draw.rectangle([0, 0, lay.tile - 1, lay.tile - 1], outline=STATUS_COLOURS.get(crop.status, INK), width=4)
     tile.paste(thumb, ((lay.tile - size[0]) // 2, (lay.tile - size[1]) // 2))
-    font = _font(lay.font_size - 1)
-    draw.text((2, lay.tile + 2), crop.crop_id, fill=INK, font=font)
+    face = font(lay.font_size - 1)
+    draw.text((2, lay.tile + 2), crop.crop_id, fill=INK, font=face)
     scene = crop.scene.replace("calvin_scene_", "scene ")
     draw.text((2, lay.tile + 2 + lay.font_size + 2), f"{scene} · {crop.score:.2f} · {crop.status}",
-              fill=STATUS_COLOURS.get(crop.status, INK), font=font)
+              fill=STATUS_COLOURS.get(crop.status, INK), font=face)
     return tile
 
 
@@ -88,13 +81,13 @@ def render_sheet(crops: Sequence[Crop], lay: SheetLayout = SheetLayout()) -> Ima
     sheet = Image.new("RGB", (width, lay.gap + sum(heights) if heights else 60), BACKGROUND)
     draw = ImageDraw.Draw(sheet)
     if not groups:
-        draw.text((lay.gap, lay.gap), "the object bank is empty", fill=INK, font=_font(lay.font_size + 2))
+        draw.text((lay.gap, lay.gap), "the object bank is empty", fill=INK, font=font(lay.font_size + 2))
         return sheet
     y = lay.gap
     for (obj, group), h in zip(groups.items(), heights):
         counts = Counter(c.status for c in group)
         summary = ", ".join(f"{counts[s]} {s}" for s in STATUSES if counts[s])
-        draw.text((lay.gap, y + 4), f"{obj}  ({len(group)} crops: {summary})", fill=INK, font=_font(lay.font_size + 4))
+        draw.text((lay.gap, y + 4), f"{obj}  ({len(group)} crops: {summary})", fill=INK, font=font(lay.font_size + 4))
         for n, crop in enumerate(group):
             r, c = divmod(n, lay.columns)
             sheet.paste(_tile(crop, lay), (lay.gap + c * cell_w, y + lay.header + r * cell_h))
@@ -113,8 +106,7 @@ def contact_sheet(root: str | Path, out: str | Path, objects: Iterable[str] | No
     if objects is not None:
         wanted = set(objects)
         crops = [c for c in crops if c.object in wanted]
-    with atomic(Path(out)) as tmp:
-        render_sheet(crops, lay).save(tmp, format="PNG")
+    save_png(render_sheet(crops, lay), out)
     summary: dict[str, Counter] = {}
     for c in crops:
         summary.setdefault(c.object, Counter())[c.status] += 1

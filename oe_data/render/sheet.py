@@ -1,14 +1,19 @@
-"""Draw a contact sheet with Matplotlib (Agg): one row per sample, the instruction laid out as it reads."""
+"""Contact sheets: the samples sheet drawn with Matplotlib (Agg), one row per sample, the instruction laid out as it
+reads; and what every sheet of the tools shares (the suite sheet of oe-bench show, the object-bank review sheet):
+one font, word wrapping and one PNG writer that gives the same bytes for the same sheet."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
+from matplotlib import font_manager
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.offsetbox import AnchoredOffsetbox, HPacker, OffsetImage, PaddedBox, TextArea, VPacker
+from PIL import Image, ImageFont
 
 from oe_data.shards.files import atomic
 
@@ -198,9 +203,33 @@ def contact_sheet(rows: list[SheetRow], title: str) -> Figure:
     return fig
 
 
-def save_png(fig: Figure, path: Path) -> Path:
-    """Write the figure atomically as PNG, without the Software tag, so that the same sheet gives the same bytes."""
+def save_png(sheet: Figure | Image.Image, path: str | Path) -> Path:
+    """Write a sheet (a Matplotlib figure or a Pillow image) atomically as PNG, with no Software tag or other
+    metadata, so that the same sheet gives the same bytes."""
     path = Path(path)
     with atomic(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=DPI, metadata={"Software": None})
+        if isinstance(sheet, Image.Image):
+            sheet.save(tmp, format="PNG", optimize=False)
+        else:
+            sheet.savefig(tmp, format="png", dpi=DPI, metadata={"Software": None})
     return path
+
+
+@lru_cache(maxsize=8)
+def font(size: int, bold: bool = False) -> ImageFont.FreeTypeFont:
+    """DejaVu Sans at `size` px for Pillow-drawn sheets: it ships with Matplotlib, so sheets look alike everywhere."""
+    path = font_manager.findfont(font_manager.FontProperties(family="DejaVu Sans", weight="bold" if bold else "normal"))
+    return ImageFont.truetype(path, size)
+
+
+def wrap_words(text: str, width: float, face: ImageFont.FreeTypeFont) -> list[str]:
+    """Greedy word wrap of `text` into lines at most `width` px wide in `face` (a longer word gets its own line)."""
+    lines, line = [], ""
+    for word in text.split():
+        trial = f"{line} {word}".strip()
+        if line and face.getlength(trial) > width:
+            lines.append(line)
+            line = word
+        else:
+            line = trial
+    return lines + ([line] if line else [])
