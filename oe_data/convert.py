@@ -17,7 +17,7 @@ from oe_data import layout, outdir
 from oe_data.environment import environment
 from oe_data.outdir import remove_own_temporaries
 from oe_data.config import ConvertConfig
-from oe_data.errors import ConfigError, ShardError
+from oe_data.errors import ConfigError
 from oe_data.executors import make_executor
 from oe_data.job import JobSpec, is_complete, run_job
 from oe_data.plan import Plan, make_plan
