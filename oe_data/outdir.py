@@ -5,6 +5,10 @@ States of a folder, read in this order:
 - a pending marker of our kind: an interrupted run of ours (it holds nothing that looks complete);
 - empty or missing: fresh;
 - anything else (a user's files, another tool's or another kind's manifest): foreign, never written into.
+
+`Claim.resume` is the identity check of a resumable writer (convert); the run folders of `oe-bench eval` and
+`oe-train` keep their identity in run.json and check it with `read_identity`, `identity_diff` and
+`refuse_differences`, so every tool names what differs in the same one line.
 """
 
 from __future__ import annotations
