@@ -48,13 +48,16 @@ _STATE: Any = None
 _BUILT = False
 
 
-def _init_worker(driver_pid: int | None = None, progress_queue=None, factory: Factory | None = None) -> None:
+def _init_worker(driver_pid: int | None = None, progress_queue=None, factory: Factory | None = None,
+                 forked: bool = False) -> None:
     global _FACTORY, _STATE, _BUILT
     if driver_pid is not None:
         die_with_parent(driver_pid)  # a killed driver must not leave its workers running
     if progress_queue is not None:
         forward(progress_queue)  # frames done inside jobs reach the driver's progress bar as they happen
     _FACTORY, _STATE, _BUILT = factory, None, False
+    if forked:
+        return  # a forked copy must not touch the thread pools it inherited (OpenCV's deadlocks on it)
     # One job per core: keep libraries from spawning their own thread pools inside each worker.
     # torch (detectors, model policies) reads these when it is first imported;
     # importing it here would cost seconds per worker for jobs that never need it.
@@ -155,7 +158,7 @@ class PoolExecutor(SerialExecutor):
         queue = context.Queue()
         self.factory, self.workers = state, workers
         self.pool = ProcessPoolExecutor(workers, mp_context=context, initializer=_init_worker,
-                                        initargs=(os.getpid(), queue, state))
+                                        initargs=(os.getpid(), queue, state, start == "fork"))
         self.window = 2 * workers
         self._relay = ExitStack()
         self._relay.enter_context(relayed(queue))

@@ -201,3 +201,27 @@ def test_one_name_value_parser():
         with pytest.raises(ConfigError, match=msg) as err:
             parse_pairs(text, "--fraction", **kw)
         assert "\n" not in str(err.value)
+
+
+def test_a_forked_pool_starts_after_opencv_used_its_threads():
+    """A forked worker inherits OpenCV's thread pool in a state it must not touch (it hung in setNumThreads)."""
+    import subprocess
+    import sys
+    import textwrap
+
+    code = textwrap.dedent("""
+        import cv2, numpy as np
+        from oe_data.executors import Given, make_executor
+        from tests.runtime_jobs import with_state, Counter
+        img = np.zeros((1500, 1500, 3), np.uint8)
+        for _ in range(3):
+            cv2.GaussianBlur(cv2.resize(img, (2500, 2500)), (31, 31), 0)  # OpenCV's worker threads now exist
+        if __name__ == "__main__":
+            with make_executor("local", 2, state=Given(Counter(1)), start="fork") as ex:
+                print([r[0] for r in ex.map(with_state, range(4))])
+    """)
+    root = Path(__file__).resolve().parents[1]
+    done = subprocess.run([sys.executable, "-c", code], cwd=root, env={**os.environ, "PYTHONPATH": str(root)},
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.strip() == "[1, 2, 3, 4]"
