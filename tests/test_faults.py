@@ -322,7 +322,7 @@ def test_disk_full_during_build_and_train(shards, tmp_path):
             (train_app, (shards, "--out", disk / "run", "--max-steps", "1", "--subsets", "lang=1"), disk / "run"),
         ]:
             line = one_line(cli(app, *args), out)
-            assert "no space left" in line, line
+            assert "no space left" in line.lower(), line
             nothing_complete(out)
             assert not (out / "run.json").exists() or not list((out / "checkpoints").glob("*"))
 
