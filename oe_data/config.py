@@ -107,8 +107,9 @@ class ConvertConfig:
         object.__setattr__(self, "fractions", fractions)
 
     def validate(self) -> "ConvertConfig":
-        """What needs a look-up (detector names and models, the vocabulary file): called before any output exists."""
-        from oe_data.detect.registry import DETECTORS, OPEN_VOCABULARY, check_model
+        """What needs a look-up (detector names, the vocabulary file): called before any output exists. The detector's
+        weights are checked with the source (oe_data.convert.unavailable)."""
+        from oe_data.detect.registry import DETECTORS, OPEN_VOCABULARY
         from oe_data.instructions.phrases import read_vocabulary_file
 
         if self.detector not in DETECTORS:
@@ -116,8 +117,6 @@ class ConvertConfig:
         if self.detector_model is not None and self.detector not in OPEN_VOCABULARY:
             raise ConfigError(f"detector '{self.detector}' takes no model; drop --detector-model or choose "
                               f"--detector {' or '.join(OPEN_VOCABULARY)}")
-        if "vos" in self.subsets and self.detector in OPEN_VOCABULARY:
-            check_model(self.detector, self.detector_model)
         if self.vocabulary is not None:
             if not Path(self.vocabulary).is_file():
                 raise ConfigError("--vocabulary file does not exist; give a JSON file {object: [phrases]}", self.vocabulary)

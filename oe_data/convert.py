@@ -17,6 +17,7 @@ from oe_data import layout, outdir
 from oe_data.environment import environment
 from oe_data.outdir import Claim, identity_diff, remove_own_temporaries
 from oe_data.config import ConvertConfig
+from oe_data.detect.registry import OPEN_VOCABULARY, check_model
 from oe_data.errors import ConfigError, OEWarning, ShardError
 from oe_data.executors import make_executor
 from oe_data.job import JobSpec, is_complete, run_job
@@ -83,20 +84,26 @@ def _resume_check(claim: Claim, identity: dict, resume: bool) -> bool:
 def unavailable(split: Source, config: ConvertConfig) -> dict[str, str]:
     """Selected subsets this source cannot make with this config, and why (recorded in the manifest's not_built).
 
-    VOS needs object crops: a reused bank (--objects), or a detector over the frames. The scene-state detector
-    needs the source's scene model; open-vocabulary VOS on sources without one is the place to extend.
+    VOS needs object crops: a reused bank (--objects), or a detector that can run over the frames: scene-state
+    needs the source's scene model, an open-vocabulary detector its weights. Weights that cannot be loaded are a
+    ConfigError where the source has a scene model (the user chose the detector over scene-state), else a reason.
     """
-    out = {}
-    if "vos" in config.subsets and config.objects is None and split.scene_model is None:
-        kind = split.metadata()["kind"]
-        if config.detector == "scene-state":
-            out["vos"] = (f"the scene-state detector needs a simulator scene model and this {kind} source has none; "
-                          "VOS here takes an open-vocabulary detector (--detector owlv2|grounding-dino --detector-model "
-                          "PATH), whose object bank for sources without a scene model is not built yet")
-        else:
-            out["vos"] = (f"the {config.detector} object bank for a source without a scene model ({kind}) is not "
-                          "built yet; convert without vos, or reuse a reviewed bank with --objects DIR")
-    return out
+    if "vos" not in config.subsets or config.objects is not None:
+        return {}
+    kind = split.metadata()["kind"]
+    if config.detector not in OPEN_VOCABULARY:
+        if split.scene_model is not None:
+            return {}
+        return {"vos": f"the scene-state detector needs a simulator scene model and this {kind} source has none; "
+                       "VOS here takes an open-vocabulary detector with weights (--detector owlv2|grounding-dino "
+                       "--detector-model PATH)"}
+    try:
+        check_model(config.detector, config.detector_model)
+    except ConfigError as exc:
+        if split.scene_model is not None:
+            raise
+        return {"vos": f"no {config.detector} weights to run ({exc}); give --detector-model PATH"}
+    return {}
 
 
 def convert_split(

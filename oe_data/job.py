@@ -94,7 +94,7 @@ def run_job(spec: JobSpec) -> dict:
         stats[vector.name] = RunningStats(vector.dim)
         stats[vector.name].add(np.stack(columns[vector.name]).astype(np.float64, copy=False))
 
-    ctx = BuildContext(options=config, resources=load_resources(out, config))
+    ctx = BuildContext(options=config, resources=load_resources(out, config, source))
     samples = defaultdict(list)
     skipped: Counter = Counter()
     for item in spec.items:

@@ -29,13 +29,13 @@ def _prepare_objects(split, out: Path, config: ConvertConfig, progress=None) -> 
     return build_bank(split, out, config, progress=progress)
 
 
-def _load_objects(out: Path, config: ConvertConfig) -> Any:
+def _load_objects(out: Path, config: ConvertConfig, split=None) -> Any:
     from oe_data.objects.bank import load_bank
 
-    return load_bank(out, config)
+    return load_bank(out, config, split)
 
 
-def _load_text_renderer(out: Path, config: ConvertConfig) -> Any:
+def _load_text_renderer(out: Path, config: ConvertConfig, split=None) -> Any:
     from oe_data.render.text import TextRenderer, TextStyleConfig
 
     return TextRenderer(TextStyleConfig(style=config.oif_style))
@@ -45,7 +45,7 @@ def _load_text_renderer(out: Path, config: ConvertConfig) -> Any:
 class Resource:
     """How one shared resource is checked (before the output folder is touched), prepared and loaded."""
 
-    load: Callable[[Path, ConvertConfig], Any]  # worker side
+    load: Callable[[Path, ConvertConfig, Any], Any]  # worker side: (out, config, the job's source)
     check: Callable[[ConvertConfig], None] | None = None
     prepare: Callable[..., dict[str, dict]] | None = None  # driver side; returns shard entries written
 
@@ -83,9 +83,9 @@ def prepare_resources(split, out: Path, config: ConvertConfig, progress=None) ->
 _LOADED: dict[tuple[str, str], dict[str, Any]] = {}
 
 
-def load_resources(out: Path, config: ConvertConfig) -> dict[str, Any]:
-    """Worker side: the resources of one conversion, loaded once per process."""
+def load_resources(out: Path, config: ConvertConfig, split=None) -> dict[str, Any]:
+    """Worker side: the resources of one conversion (`split`: its source), loaded once per process."""
     key = (str(out), config.digest())
     if key not in _LOADED:
-        _LOADED[key] = {name: RESOURCES[name].load(Path(out), config) for name in needed(config)}
+        _LOADED[key] = {name: RESOURCES[name].load(Path(out), config, split) for name in needed(config)}
     return _LOADED[key]

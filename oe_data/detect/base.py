@@ -13,9 +13,9 @@ class FrameContext:
     """What a detector may know about a frame besides its pixels (scene-state uses it; others ignore it)."""
 
     frame_index: int
-    scene: str  # e.g. "calvin_scene_D"
-    scene_obs: np.ndarray  # (24,) float64, slots in the scene's own config order
-    robot_obs: np.ndarray  # (15,) float64
+    scene: str  # e.g. "calvin_scene_D"; "" for a source without scenes
+    scene_obs: np.ndarray | None = None  # CALVIN: (24,) float64, slots in the scene's own config order
+    robot_obs: np.ndarray | None = None  # CALVIN: (15,) float64
 
 
 @dataclass(frozen=True)

@@ -1,5 +1,11 @@
 """The VOS object bank: crops of each object, detected on a seeded sample of frames per scene, with provenance;
-read back as an oe_data.objects.pool.ObjectPool."""
+read back as an oe_data.objects.pool.ObjectPool.
+
+Source-generic through the Source protocol: the crops come from the scene model's camera, or the first observation
+camera of a source without one; the scene model (when there is one) cross-checks and filters the boxes (gripper,
+crowding, depth occlusion); without one only the image tests apply. The vocabulary is the source's, extended by
+--vocabulary; a source without one uses the --vocabulary file alone, else phrases extracted from its window texts
+(oe_data/objects/extract.py)."""
 
 from __future__ import annotations
 
@@ -17,17 +23,16 @@ from oe_data.config import ConvertConfig
 from oe_data.detect.base import Detection, Detector, FrameContext
 from oe_data.detect.registry import OPEN_VOCABULARY, make_detector
 from oe_data.errors import ShardError
-from oe_data.instructions.phrases import load_vocabulary
+from oe_data.instructions.phrases import Vocabulary, load_vocabulary
+from oe_data.objects.extract import extract_vocabulary
 from oe_data.objects import filters
 from oe_data.objects.filters import PoolConfig
 from oe_data.objects.pool import ObjectPool
 from oe_data.schema import OBJECTS
 from oe_data.shards.files import read_table, write_table
-from oe_data.sources.calvin import scene as calvin_scene
+from oe_data.sources.protocol import NO_SCENE
 
 STATUSES = ("ok", "flagged", "rejected")
-FRAME_KEYS = ("rgb_static", "scene_obs", "robot_obs")
-DEPTH_KEY = "depth_static"
 Progress = Callable[[str, str, int, int], None]
 
 
@@ -90,29 +95,34 @@ def sample_frames(split, scene: str, n: int, seed: int) -> list[int]:
 # -- detection and filtering ------------------------------------------------------------------------
 
 
-def _reference(context: FrameContext) -> dict[str, calvin_scene.Box] | None:
-    """Scene-state boxes of a CALVIN frame (the cross-check and the occlusion/border facts), else None."""
-    if context.scene not in calvin_scene.SCENES:
-        return None
-    return calvin_scene.object_boxes(context.scene, context.scene_obs, context.robot_obs)
+def bank_camera(split) -> str:
+    """The camera the crops come from: the scene model's, else the source's first observation camera."""
+    model = split.scene_model
+    return model.camera if model is not None else split.cameras[0].name
 
 
-def _near_depth(context: FrameContext, obj: str) -> float | None:
-    """Camera depth (m) of the nearest corner of a CALVIN object's 3-D extent."""
-    extents = calvin_scene.object_extents(context.scene, context.scene_obs)
-    if obj not in extents:
-        return None
-    return float(calvin_scene.static_camera(context.scene).depth(extents[obj]).min())
+def bank_vocabulary(split, config: ConvertConfig) -> Vocabulary:
+    """The objects VOS detects and matches: the source's vocabulary extended by --vocabulary; for a source without
+    one, the --vocabulary file alone, else the phrases extracted from the source's window texts."""
+    if split.vocabulary is not None:
+        return load_vocabulary(config.vocabulary, split.vocabulary)
+    if config.vocabulary is not None:
+        return load_vocabulary(config.vocabulary, {})
+    return Vocabulary(extract_vocabulary(w.text for w in split.windows))
 
 
 def read_frame(split, frame: int) -> dict[str, np.ndarray]:
-    """The keys the bank needs, plus the static depth image where the source has one."""
-    return split.read(frame, FRAME_KEYS, optional=(DEPTH_KEY,))
+    """The bank's camera, the vectors the scene model reads and its depth image where the source has one."""
+    model = split.scene_model
+    if model is None:
+        return split.read(frame, (bank_camera(split),))
+    return split.read(frame, (model.camera, *model.vectors), optional=(model.depth,) if model.depth else ())
 
 
-def judge(det: Detection, image: np.ndarray, depth: np.ndarray | None, context: FrameContext, refs: dict | None,
+def judge(det: Detection, image: np.ndarray, arrays: dict, context: FrameContext, model, refs: dict | None,
           open_vocabulary: bool, cfg: PoolConfig) -> tuple[str, str | None]:
-    """(status, rejection reason) of one detection before the duplicate test."""
+    """(status, rejection reason) of one detection before the duplicate test; `model` and `refs` (its boxes) are
+    None for a source without a scene model."""
     h, w = image.shape[:2]
     ref = None if refs is None else refs.get(det.object)
     if filters.too_small(det.box, cfg):
@@ -121,15 +131,15 @@ def judge(det: Detection, image: np.ndarray, depth: np.ndarray | None, context: 
         return "rejected", "cut_by_border"
     if refs is None:
         return "ok", None
-    box = calvin_scene.Box(*det.box, raw=det.box)
-    if calvin_scene.gripper_overlap(box, context.robot_obs, context.scene) > cfg.max_gripper_overlap:
+    if model.gripper_overlap(context.scene, det.box, arrays) > cfg.max_gripper_overlap:
         return "rejected", "gripper"
     if filters.crowded(det.box, det.object, refs, cfg):
         return "rejected", "crowded"
-    near = _near_depth(context, det.object) if depth is not None else None
+    depth = arrays.get(model.depth) if model.depth else None
+    near = model.near_depth(context.scene, det.object, arrays) if depth is not None else None
     if near is not None and filters.occluded_fraction(depth, det.box, near, cfg.occlusion_margin) > cfg.max_occlusion:
         return "rejected", "occluded"
-    if open_vocabulary and (ref is None or not ref.visible or box.iou(ref) < cfg.min_iou):
+    if open_vocabulary and (ref is None or not ref.visible or filters.iou(det.box, ref) < cfg.min_iou):
         return "flagged", None
     return "ok", None
 
@@ -138,18 +148,19 @@ def detect_crops(split, frames: Sequence[int], objects: Sequence[str], detector:
                  kept: dict[str, list[np.ndarray]], filtered: Counter, progress=None) -> list[Crop]:
     """Crops of `objects` in `frames`; `kept` (thumbnails per object) and `filtered` carry over between calls."""
     open_vocabulary = detector.name in OPEN_VOCABULARY
+    model, camera = split.scene_model, bank_camera(split)
     crops = []
     for i in range(0, len(frames), cfg.batch_size):
         batch = list(frames[i : i + cfg.batch_size])
         arrays = [read_frame(split, f) for f in batch]
-        contexts = [FrameContext(f, split.scene_of(f), a["scene_obs"], a["robot_obs"]) for f, a in zip(batch, arrays)]
-        rgb = [a["rgb_static"] for a in arrays]
+        contexts = [FrameContext(f, split.scene_of(f), a.get("scene_obs"), a.get("robot_obs")) for f, a in zip(batch, arrays)]
+        rgb = [a[camera] for a in arrays]
         found = detector.detect(rgb, objects, contexts)
         for frame, image, arr, context, dets in zip(batch, rgb, arrays, contexts, found):
-            refs = _reference(context)
+            refs = None if model is None else model.object_boxes(context.scene, arr)
             rank: Counter = Counter()
             for det in sorted(dets, key=lambda d: objects.index(d.object) if d.object in objects else len(objects)):
-                status, reason = judge(det, image, arr.get(DEPTH_KEY), context, refs, open_vocabulary, cfg)
+                status, reason = judge(det, image, arr, context, model, refs, open_vocabulary, cfg)
                 k = rank[det.object]
                 rank[det.object] += 1
                 if status == "rejected":
@@ -173,10 +184,10 @@ def detect_crops(split, frames: Sequence[int], objects: Sequence[str], detector:
 def build_crops(split, config: ConvertConfig, detector: Detector | None = None, cfg: PoolConfig = PoolConfig(),
                 progress: Progress | None = None) -> tuple[list[Crop], Counter]:
     """Every crop of the bank (sorted by object, scene, frame) and the count of filtered boxes per reason."""
-    vocabulary = load_vocabulary(config.vocabulary, split.vocabulary)  # the source's own vocabulary by default
-    objects = vocabulary.objects
+    objects = bank_vocabulary(split, config).objects
     detector = detector or make_detector(config.detector, config.detector_model, scene_model=split.scene_model)
-    per_scene = {scene: sample_frames(split, scene, config.objects_per_scene, config.seed) for scene in split.scenes}
+    scenes = split.scenes or [NO_SCENE]  # a source without scenes samples all its frames as one
+    per_scene = {scene: sample_frames(split, scene, config.objects_per_scene, config.seed) for scene in scenes}
     total = sum(len(f) for f in per_scene.values())
 
     def tick(n: int) -> None:
@@ -243,7 +254,9 @@ def read_objects(path: Path) -> pa.Table:
     return read_table(path)
 
 
-def load_bank(out: Path, config: ConvertConfig) -> ObjectPool:
-    """Worker side: the pool of the bank that build_bank wrote into `out` (read once per process)."""
+def load_bank(out: Path, config: ConvertConfig, split=None) -> ObjectPool:
+    """Worker side: the pool of the bank that build_bank wrote into `out` (read once per process), matching
+    `split`'s bank vocabulary (without a split: the built-in one extended by --vocabulary)."""
     table = read_objects(Path(out) / layout.objects_part(0))
-    return ObjectPool.from_table(table, load_vocabulary(config.vocabulary))
+    vocabulary = load_vocabulary(config.vocabulary) if split is None else bank_vocabulary(split, config)
+    return ObjectPool.from_table(table, vocabulary)

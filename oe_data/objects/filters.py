@@ -3,11 +3,22 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Protocol
 
 import cv2
 import numpy as np
 
-from oe_data.sources.calvin.scene import Box
+
+class Box(Protocol):
+    """A scene model's box (oe_data/sources/calvin/scene.py Box): clipped corners, the unclipped `raw`, flags."""
+
+    x0: float
+    y0: float
+    x1: float
+    y1: float
+    raw: tuple[float, float, float, float]
+    area: float
+    visible: bool
 
 
 @dataclass(frozen=True)
@@ -99,6 +110,14 @@ def crowded(box: tuple[float, float, float, float], obj: str, refs: dict[str, Bo
         if w > 0 and h > 0 and w * h < 0.8 * ref.area and w * h / area > cfg.max_crowding:
             return True
     return False
+
+
+def iou(box: tuple[float, float, float, float], ref: Box) -> float:
+    """Intersection over union of a detected box and a scene model's box."""
+    x0, y0, x1, y1 = box
+    inter = max(min(x1, ref.x1) - max(x0, ref.x0), 0.0) * max(min(y1, ref.y1) - max(y0, ref.y0), 0.0)
+    union = max(x1 - x0, 0.0) * max(y1 - y0, 0.0) + ref.area - inter
+    return inter / union if union > 0 else 0.0
 
 
 def thumbnail(crop: np.ndarray, cfg: PoolConfig) -> np.ndarray:

@@ -55,8 +55,14 @@ class SceneModel(Protocol):
 
     camera: str  # the camera whose image object_boxes are in
     image_size: int  # that image's width and height in pixels
+    vectors: tuple[str, ...]  # the frame's vectors object_boxes reads
+    depth: str | None  # key of `camera`'s depth image where a frame may have one
 
     def object_boxes(self, scene: str, arrays: dict[str, np.ndarray]) -> dict: ...  # object -> box in `camera`
+
+    def gripper_overlap(self, scene: str, box: tuple, arrays: dict[str, np.ndarray]) -> float: ...
+
+    def near_depth(self, scene: str, obj: str, arrays: dict[str, np.ndarray]) -> float | None: ...  # metres
 
     def canonical_object(self, name: str) -> str | None: ...
 

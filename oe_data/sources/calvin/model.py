@@ -27,12 +27,25 @@ class CalvinSceneModel:
 
     camera: str = "rgb_static"
     image_size: int = scene.IMAGE_SIZE
+    vectors: tuple[str, ...] = ("scene_obs", "robot_obs")  # what object_boxes reads of a frame
+    depth: str | None = "depth_static"  # the depth image of `camera`, where a split has one
 
     def object_boxes(self, name: str, arrays: dict[str, np.ndarray]) -> dict[str, scene.Box]:
         return scene.object_boxes(name, arrays["scene_obs"], arrays.get("robot_obs"))
 
     def canonical_object(self, name: str) -> str | None:
         return scene.canonical_object(name)
+
+    def gripper_overlap(self, name: str, box: tuple[float, float, float, float], arrays: dict[str, np.ndarray]) -> float:
+        """Fraction of `box` (camera pixels) that the gripper's 2-D box covers."""
+        return scene.gripper_overlap(scene.Box(*box, raw=box), arrays["robot_obs"], name)
+
+    def near_depth(self, name: str, obj: str, arrays: dict[str, np.ndarray]) -> float | None:
+        """Camera depth (m) of the nearest corner of the object's 3-D extent; None for an unknown object."""
+        extents = scene.object_extents(name, arrays["scene_obs"])
+        if obj not in extents:
+            return None
+        return float(scene.static_camera(name).depth(extents[obj]).min())
 
     def field_names(self, vector: str, name: str) -> tuple[str, ...] | None:
         """scene_obs components named by colour in `name`'s slot order; None for the other vectors."""
