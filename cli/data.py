@@ -119,6 +119,8 @@ def info(path: Path = typer.Argument(..., help="A source (CALVIN split or root, 
             cameras = ", ".join(f"{n} {'x'.join(map(str, shape))}" for n, shape in d["cameras"].items())
             vectors = ", ".join(f"{n} {dim}" for n, dim in d["vectors"].items())
             out_console.print(f"cameras: {cameras}; vectors: {vectors}", markup=False)
+            objects = ", ".join(d["vocabulary"]) or "none"
+            out_console.print(f"VOS objects (from the {d['vocabulary_from']}): {objects}", markup=False)
 
 
 @app.command()

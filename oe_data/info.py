@@ -10,7 +10,10 @@ from oe_data.sources.registry import open_source
 
 
 def source_info(path: str | Path, cameras: tuple[str, ...] | None = None) -> dict:
-    """Per split: its kind, counts, frames per scene, tasks, cameras, vectors and fps."""
+    """Per split: its kind, counts, frames per scene, tasks, cameras, vectors, fps and VOS object vocabulary."""
+    from oe_data.config import ConvertConfig
+    from oe_data.objects.bank import bank_vocabulary
+
     out = {}
     for name, split in open_source(path, cameras=cameras).splits.items():
         scenes = Counter()
@@ -27,6 +30,9 @@ def source_info(path: str | Path, cameras: tuple[str, ...] | None = None) -> dic
             "fps": split.fps,
             "cameras": {c.name: list(c.shape) for c in split.cameras},
             "vectors": {v.name: v.dim for v in split.vectors},
+            # What VOS detects without --vocabulary: the source's own vocabulary, else one extracted from its tasks.
+            "vocabulary": dict(bank_vocabulary(split, ConvertConfig()).phrases),
+            "vocabulary_from": "source" if split.vocabulary is not None else "task texts",
         }
     return out
 
