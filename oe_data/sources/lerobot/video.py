@@ -63,6 +63,8 @@ class VideoCursor:
         """The (h, w, 3) uint8 frame of `path` within tolerance of `t` seconds (`index` names it in errors)."""
         if path is not self._path and path != self._path:
             self._open(path)
+            if t > SEEK_AHEAD_S:  # a job starting inside a file: from the keyframe before t, not the file's start
+                self._restart(t)
         elif self._current is not None and (t < self._current[0] - self.tolerance_s or t > self._current[0] + SEEK_AHEAD_S):
             self._restart(t)
         while self._current is None or self._current[0] < t - self.tolerance_s:

@@ -1,0 +1,119 @@
+"""Converting LeRobot video datasets of several lengths against their floor, peak RSS per length, shard reads.
+
+    .venv/bin/python benchmarks/lerobot_convert.py [--episodes 6,12,24,48] [--length 65] [--size 128] [--repeat 3]
+
+Each dataset comes from fixtures/generate_lerobot.py (v3.0, AV1 with LeRobot's encoder defaults, two cameras:
+size x size and 3/4 size x size, 65-frame episodes). The conversion builds lang, vdl and vgr over every window
+(fraction 1, so every frame is needed; 32-frame VGR segments), one process, Arrow. The floor is the unavoidable
+work, run in this process with passes interleaved, best pass kept: PyAV decoding every frame of the dataset's mp4
+files once (rgb24 arrays) and JPEG-encoding each decoded picture once (oe_data.images, the conversion's codec).
+Peak RSS: a fresh process per length converts that dataset (VmHWM: ru_maxrss carries the parent's peak over fork).
+Shard read: every frame of the converted set read back with oe_data's ShardSet.frame (both cameras decoded), the
+read a trainer does instead of decoding video.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import av  # noqa: E402
+from av.video.reformatter import VideoReformatter  # noqa: E402
+
+from benchmarks.lerobot_decode import fixture  # noqa: E402
+from fixtures.generate_lerobot import generate  # noqa: E402
+from oe_data import images  # noqa: E402
+from oe_data.config import ConvertConfig  # noqa: E402
+from oe_data.convert import convert  # noqa: E402
+from oe_data.layout import SUBSETS  # noqa: E402
+from oe_data.shards.reader import ShardSet  # noqa: E402
+
+CONFIG = ConvertConfig(subsets=("lang", "vdl", "vgr"), fractions={s: 1.0 for s in SUBSETS}, segment_length=32)
+
+
+def convert_seconds(root: Path, out: Path) -> float:
+    shutil.rmtree(out, ignore_errors=True)
+    t = time.perf_counter()
+    convert(root, out, CONFIG)
+    return time.perf_counter() - t
+
+
+def floor_seconds(root: Path) -> float:
+    t = time.perf_counter()
+    for path in sorted((root / "videos").rglob("*.mp4")):
+        reformatter = VideoReformatter()
+        with av.open(str(path)) as container:
+            for frame in container.decode(container.streams.video[0]):
+                images.encode(reformatter.reformat(frame, format="rgb24").to_ndarray())
+    return time.perf_counter() - t
+
+
+def read_seconds(out: Path) -> float:
+    ds = ShardSet(out)
+    t = time.perf_counter()
+    for f in ds.frame_indices:
+        ds.frame(int(f))
+    return time.perf_counter() - t
+
+
+def peak_rss_mb(root: Path, out: Path) -> float:
+    """Peak RSS (VmHWM, MB) of a fresh process converting `root`."""
+    code = (
+        "import re, sys; sys.path.insert(0, %r)\n"
+        "from benchmarks.lerobot_convert import CONFIG, convert\n"
+        "convert(%r, %r, CONFIG)\n"
+        "print(int(re.search(r'VmHWM:\\s+(\\d+)', open('/proc/self/status').read()).group(1)))"
+    ) % (str(ROOT), str(root), str(out))
+    shutil.rmtree(out, ignore_errors=True)
+    run = subprocess.run([sys.executable, "-W", "ignore", "-c", code], check=True, capture_output=True, text=True)
+    return int(run.stdout.split()[-1]) / 1024
+
+
+def measure(root: Path, tmp: Path, frames: int, repeat: int) -> dict:
+    """Best-of-`repeat` conversion, floor and shard read of one dataset, and its conversion's peak RSS."""
+    best = {"convert": float("inf"), "floor": float("inf"), "read": float("inf")}
+    for _ in range(repeat):  # interleaved, so that machine noise hits every variant alike
+        best["convert"] = min(best["convert"], convert_seconds(root, tmp / "out"))
+        best["floor"] = min(best["floor"], floor_seconds(root))
+        best["read"] = min(best["read"], read_seconds(tmp / "out"))
+    return {"frames": frames, "convert_fps": round(frames / best["convert"], 1),
+            "floor_fps": round(frames / best["floor"], 1),
+            "ratio_convert_vs_floor": round(best["floor"] / best["convert"], 3),
+            "shard_read_fps": round(frames / best["read"], 1),
+            "peak_rss_mb": round(peak_rss_mb(root, tmp / "rss"), 1)}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--episodes", default="6,12,24,48", help="dataset lengths in episodes, comma-separated")
+    ap.add_argument("--length", type=int, default=65, help="frames per episode")
+    ap.add_argument("--size", type=int, default=128, help="camera width in pixels")
+    ap.add_argument("--repeat", type=int, default=3, help="interleaved repetitions; the best of each is kept")
+    args = ap.parse_args()
+    tmp = Path(tempfile.mkdtemp(prefix="oe-lerobot-convert-"))
+    try:
+        rows = []
+        for episodes in (int(e) for e in args.episodes.split(",")):
+            root = generate(tmp / f"video-{episodes}", fixture("v3-video", episodes, args.length, args.size))
+            rows.append(measure(root, tmp, episodes * args.length, args.repeat))
+            shutil.rmtree(root)
+        print(json.dumps({
+            "cameras": [[args.size, args.size], [args.size * 3 // 4, args.size]],
+            "sizes": rows,
+            "peak_rss_ratio_longest_vs_shortest": round(rows[-1]["peak_rss_mb"] / rows[0]["peak_rss_mb"], 3),
+        }, indent=1))
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()
