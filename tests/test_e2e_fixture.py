@@ -144,7 +144,7 @@ def test_eval_runs_the_trained_run_on_the_fixture_suite(job, tmp_path, monkeypat
     monkeypatch.setattr(runner, "make_env_factory", lambda dataset, render: StandInEnvSpec(need={}))
     out = cli(bench_app, "eval", root / "suite", "--policy", root / "run", "--out", tmp_path / "r", "--subsets",
               "lang,vgr", "--sequences", "0:1", "--max-steps", 5, "--device", "cpu")
-    assert "| Instruction type | LH-1 |" in out
+    assert "| Subset | LH-1 |" in out
     results = json.loads((tmp_path / "r" / "results.json").read_text())
     assert results["policy"] == str(root / "run")
     assert sorted((s["type"], s["sequence_id"]) for s in results["sequences"]) == [("lang", 0), ("vgr", 0)]

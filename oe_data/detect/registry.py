@@ -14,7 +14,7 @@ DETECTORS = {
     "owlv2": "oe_data.detect.owlv2:Owlv2Detector",
     "grounding-dino": "oe_data.detect.grounding_dino:GroundingDinoDetector",
 }
-# Detectors that need weights (a model id or a local path) and are cross-checked against scene-state.
+# Detectors that need weights (a model id or a local path); cross-checked against the scene model where a source has one.
 OPEN_VOCABULARY = ("owlv2", "grounding-dino")
 
 
