@@ -158,7 +158,7 @@ def evaluate_run(run: str | Path, shards: str | Path, per_subset: int = 64, batc
     Subsets default to those the run was trained on that the shard set has.
     """
     import oe_data.shards
-    from oe_train import checkpoint
+    import oe_train.checkpoint as checkpoint
     from oe_train.data import ShardExamples
     from oe_train.policy import OEVLAPolicy
     from oe_train.prepare import split_roots

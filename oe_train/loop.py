@@ -16,7 +16,9 @@ from typing import Callable
 
 import numpy as np
 
-from oe_train import checkpoint, model as models, startup
+import oe_train.checkpoint as checkpoint
+import oe_train.model as models
+import oe_train.startup as startup
 from oe_train.baselines import BASELINES_JSON, fit_shards
 from oe_train.config import TrainConfig
 from oe_train.prepare import sample_options

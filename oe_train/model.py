@@ -53,7 +53,7 @@ def _tiny(seed: int) -> Loaded:
     import torch
     from transformers import LlavaForConditionalGeneration
 
-    from oe_train import tiny
+    import oe_train.tiny as tiny
 
     tokenizer = tiny.build_tokenizer()
     config = tiny.build_config(tokenizer)

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from oe_data.errors import ConfigError
-from oe_train import checkpoint
+import oe_train.checkpoint as checkpoint
 
 
 def plain_ticks(axis) -> None:

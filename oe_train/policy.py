@@ -8,7 +8,8 @@ from typing import Sequence, Union
 import numpy as np
 
 from oe_data.errors import ConfigError
-from oe_train import checkpoint, model as models
+import oe_train.checkpoint as checkpoint
+import oe_train.model as models
 from oe_train.action_tokenizer import ActionTokenizer
 from oe_train.data import SampleOptions, observation_images
 from oe_train.prompt import Encoder, PromptFormat, instruction_prompt

@@ -8,7 +8,8 @@ from pathlib import Path
 from typing import Callable
 
 from oe_data.errors import ConfigError
-from oe_train import checkpoint, model as models
+import oe_train.checkpoint as checkpoint
+import oe_train.model as models
 from oe_train.action_tokenizer import ActionTokenizer
 from oe_train.config import TrainConfig
 from oe_train.data import ObjectDraws, ShardExamples, SampleOptions, parse_weights
