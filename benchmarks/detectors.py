@@ -24,9 +24,9 @@ sys.path.insert(0, str(ROOT))
 from oe_data.config import ConvertConfig  # noqa: E402
 from oe_data.detect.base import FrameContext  # noqa: E402
 from oe_data.detect.registry import make_detector  # noqa: E402
-from oe_data.instructions.phrases import load_vocabulary  # noqa: E402
 from oe_data.objects.bank import build_bank  # noqa: E402
 from oe_data.sources.calvin import CalvinSplit  # noqa: E402
+from oe_data.subsets.phrases import load_vocabulary  # noqa: E402
 
 
 def load_frames(split: CalvinSplit, n: int):

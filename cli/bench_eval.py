@@ -47,7 +47,7 @@ class _Bars:
         elif event == "estimate":
             console.print(f"estimate: {data['text']}")
         elif event == "sequence":
-            t = data["type"]
+            t = data["subset"]
             self.bar.update(self.tasks[t], completed=data["done"], description=self._label(t, data["lh"]))
         elif event == "done":
             self.bar.stop()
@@ -62,8 +62,8 @@ EVAL_OPTIONS = {
     "suite": Opt(argument=True, type=Path),
     "policy": Opt(flags=("--policy",)),
     "out": Opt(flags=("--out", "-o"), type=Path),
-    # EvalConfig.types: the subsets to evaluate (--types is its deprecated name, hidden).
-    "types": Opt(flags=("--subsets",), type=Optional[str], parse=lambda text, _: _subsets(text)),
+    # --types is the deprecated name of --subsets (hidden, for old scripts).
+    "subsets": Opt(flags=("--subsets",), type=Optional[str], parse=lambda text, _: _subsets(text)),
     "render_every_step": Opt(flags=("--render-every-step",)),
     "dataset": Opt(type=Optional[Path]),
     "serve_policy": Opt(flags=("--serve-policy/--no-serve-policy",)),
@@ -80,7 +80,7 @@ def eval_command(values: Values = None,
     from oe_bench.evaluate.runner import evaluate
 
     def go():
-        extra = {"types": _subsets(deprecated_types)} if deprecated_types is not None else {}  # the deprecated name
+        extra = {"subsets": _subsets(deprecated_types)} if deprecated_types is not None else {}  # the deprecated name
         config = values.build(EvalConfig, run=values.build(RunOptions), **extra)
         bars = _Bars()
         try:

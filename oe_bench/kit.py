@@ -19,11 +19,11 @@ from oe_bench.sim_render import SimRenderer, open_renderer
 from oe_bench.tasks import EVAL_SENTENCES
 from oe_data import images
 from oe_data.errors import SourceError
-from oe_data.instructions.phrases import Vocabulary, load_vocabulary
 from oe_data.objects.pool import ObjectPool
 from oe_data.render import TextRenderer, TextStyleConfig
-from oe_data.subsets import registry
 from oe_data.sources.calvin import CalvinSplit
+from oe_data.subsets import registry
+from oe_data.subsets.phrases import Vocabulary, load_vocabulary
 
 # VOS fallbacks (objects without an image in the level's pool), tried in this order with --allow-fallback.
 OBJECT_FALLBACKS = {

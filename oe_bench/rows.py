@@ -20,11 +20,11 @@ from oe_bench.suite import Subtask, SuiteSequence
 from oe_bench.tasks import EVAL_SENTENCES
 from oe_data import images
 from oe_data.errors import ConfigError
-from oe_data.instructions.phrases import Match
 from oe_data.records import Segment
 from oe_data.render.fonts import HANDWRITING_FAMILIES
 from oe_data.subsets import lang, oif, registry, vdl, vos
 from oe_data.subsets.base import SEGMENTS
+from oe_data.subsets.phrases import Match
 
 
 def lang_row(kit: Kit, task: str, rng: np.random.Generator) -> tuple[tuple[Segment, ...], dict]:

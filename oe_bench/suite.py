@@ -120,11 +120,6 @@ class SuiteSequence:
     def tasks(self) -> tuple[str, ...]:
         return tuple(s.task for s in self.subtasks)
 
-    @property
-    def type(self) -> str:
-        """Deprecated name of `subset`."""
-        return self.subset
-
     def to_arrow(self) -> dict:
         return {
             "sequence_id": self.sequence_id,
@@ -192,11 +187,6 @@ class Suite:
                 raise SuiteError("file listed in the manifest is missing", file)
             if file.stat().st_size != entry["bytes"]:
                 raise SuiteError(f"has {file.stat().st_size} bytes, the manifest says {entry['bytes']} (truncated or replaced)", file)
-
-    @property
-    def types(self) -> tuple[str, ...]:
-        """Deprecated name of `subsets`."""
-        return self.subsets
 
     @property
     def level(self) -> str:

@@ -109,7 +109,7 @@ class ConvertConfig:
     def validate(self) -> "ConvertConfig":
         """What needs a look-up (detector names and models, the vocabulary file): called before any output exists."""
         from oe_data.detect.registry import DETECTORS, OPEN_VOCABULARY, check_model
-        from oe_data.instructions.phrases import read_vocabulary_file
+        from oe_data.subsets.phrases import read_vocabulary_file
 
         if self.detector not in DETECTORS:
             raise ConfigError(f"unknown detector '{self.detector}'; choose --detector from {', '.join(DETECTORS)}")

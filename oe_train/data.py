@@ -160,9 +160,9 @@ class ShardExamples(LazyShardSet):
     def bank(self):
         """The shard set's object bank (read once per process), or None when it has none."""
         if self._bank is None and self.ds.objects is not None:
-            from oe_data.objects.bank import ObjectBank
+            from oe_data.objects.pool import ObjectPool
 
-            self._bank = ObjectBank.from_table(self.ds.objects)
+            self._bank = ObjectPool.from_table(self.ds.objects)
         return self._bank
 
     def example_at(self, subset: str, row: int, t: int, draw: int | None = None) -> Example:
@@ -222,7 +222,7 @@ class ObjectDraws:
         if not bank.has(obj):
             return None
         rng = np.random.default_rng([self.seed, draw, position])
-        return bank.draw_crop(obj, rng, scene)
+        return bank.draw(obj, rng, scene)
 
 
 def parse_weights(text: str | None, present: list[str]) -> dict[str, float]:

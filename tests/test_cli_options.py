@@ -186,7 +186,7 @@ def test_bench_defaults_follow_the_dataclasses(monkeypatch, tmp_path):
     assert result.exit_code == 0, result.output
     assert result.output.startswith("report\n")
     e = seen["e"]
-    assert e.max_steps == 99 and e.run.videos == 2 and e.run.workers == 1 and e.types is None and e.out == "r"
+    assert e.max_steps == 99 and e.run.videos == 2 and e.run.workers == 1 and e.subsets is None and e.out == "r"
 
 
 def test_bench_options_keep_their_syntax(monkeypatch, tmp_path):
@@ -217,7 +217,7 @@ def test_bench_options_keep_their_syntax(monkeypatch, tmp_path):
         "--executor", "ray", "--ray-address", "h:2", "--workers", "3", "--resume", "--video-format", "gif"])
     assert result.exit_code == 0, result.output
     e = seen["e"]
-    assert e.suite == str(tmp_path / "suite") and e.policy == "http://h:1" and e.types == ("vgr", "lang")
+    assert e.suite == str(tmp_path / "suite") and e.policy == "http://h:1" and e.subsets == ("vgr", "lang")
     assert e.sequences == "0:5" and e.render_every_step and e.dataset == str(tmp_path / "calvin")
     assert e.run == EvalRunOptions(workers=3, executor="ray", ray_address="h:2", resume=True, video_format="gif",
                                    serve_policy=False)

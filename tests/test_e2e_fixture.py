@@ -144,15 +144,15 @@ def test_eval_runs_the_trained_run_on_the_fixture_suite(job, tmp_path, monkeypat
     monkeypatch.setattr(runner, "make_env_factory", lambda dataset, render: StandInEnvSpec(need={}))
     out = cli(bench_app, "eval", root / "suite", "--policy", root / "run", "--out", tmp_path / "r", "--subsets",
               "lang,vgr", "--sequences", "0:1", "--max-steps", 5, "--device", "cpu")
-    assert "| Instruction type | LH-1 |" in out
+    assert "| Subset | LH-1 |" in out
     results = json.loads((tmp_path / "r" / "results.json").read_text())
     assert results["policy"] == str(root / "run")
-    assert sorted((s["type"], s["sequence_id"]) for s in results["sequences"]) == [("lang", 0), ("vgr", 0)]
+    assert sorted((s["subset"], s["sequence_id"]) for s in results["sequences"]) == [("lang", 0), ("vgr", 0)]
     assert results["env"]["env"] == "stand-in (test double)"
-    suite_tasks = {seq.type: [t.task for t in seq.subtasks] for seq in open_suite(root / "suite").sequences()
+    suite_tasks = {seq.subset: [t.task for t in seq.subtasks] for seq in open_suite(root / "suite").sequences()
                    if seq.sequence_id == 0}
     for seq in results["sequences"]:  # the suite's own chains ran, each step an action the policy returned
-        assert seq["tasks"] == suite_tasks[seq["type"]] and 0 < seq["env_steps"] <= 5 * len(seq["tasks"])
+        assert seq["tasks"] == suite_tasks[seq["subset"]] and 0 < seq["env_steps"] <= 5 * len(seq["tasks"])
 
 
 def test_a_merged_config_calvin_env_cannot_build_is_one_line(calvin_env_installed, tmp_path):

@@ -186,8 +186,13 @@ def test_a_resumed_evaluation_gives_the_same_report(tmp_path):
         evaluate(part, policy=InterruptingFactory(), options=RunOptions(calibrate_steps=0))
     logged = (part / "sequences.jsonl").read_text().splitlines()
     assert 0 < len(logged) < 12 and not (part / "results.json").exists()
+    first = json.loads(logged[0])
+    assert "type" not in first
+    first["type"] = first.pop("subset")  # a log written before the rename says "type": it resumes the same
+    logged[0] = json.dumps(first)
+    (part / "sequences.jsonl").write_text("\n".join(logged) + "\n")
     with open(part / "sequences.jsonl", "a") as f:  # a line half written when the process died
-        f.write('{"type": "vos", "sequence_id": 5, "tas')
+        f.write('{"subset": "vos", "sequence_id": 5, "tas')
     evaluate(part, options=RunOptions(resume=True))
     assert json.loads((part / "timing.json").read_text())["sequences_run"] == 12 - len(logged)
     assert report_bytes(part) == report_bytes(whole)
@@ -237,12 +242,12 @@ def test_the_process_pool_gives_the_in_process_report(tmp_path):
     assert kinds[:2] == ["plan", "estimate"] and kinds.count("sequence") == 12 and kinds[-1] == "done"
     est = dict(events)["estimate"]["estimate"]
     assert est.sequences == 12 and est.workers == 2 and est.worst_s > est.realistic_s > 0
-    last = [d for e, d in events if e == "sequence" and d["type"] == "vos"][-1]
+    last = [d for e, d in events if e == "sequence" and d["subset"] == "vos"][-1]
     assert last["done"] == 6 and last["lh"] == json.loads((tmp_path / "one" / "results.json").read_text())[
         "summary"]["vos"]["lh"]
 
 
-def test_first_n_sequences_of_each_type_get_videos(tmp_path):
+def test_first_n_sequences_of_each_subset_get_videos(tmp_path):
     evaluate(tmp_path, options=RunOptions(videos=2, video_format="gif"))
     names = sorted(p.name for p in (tmp_path / "videos").iterdir())
     assert names == ["lang-00000.gif", "lang-00001.gif", "vos-00000.gif", "vos-00001.gif"]
@@ -271,7 +276,7 @@ def write_suite(path, version=1):
 
 def test_suite_sequences_are_decoded_and_selected(tmp_path):
     inputs = load_inputs(write_suite(tmp_path / "suite"), Selection(start=1, stop=None, limit=5))
-    assert [s.sequence_id for s in inputs.sequences] == [1, 2] and inputs.types == ["vos"]
+    assert [s.sequence_id for s in inputs.sequences] == [1, 2] and inputs.subsets == ["vos"]
     seq = inputs.sequences[0]
     assert seq.tasks[:2] == ["open_drawer", "turn_on_led"] and seq.scene_obs[0] == 1.0
     text, image = seq.subtasks[0].instruction

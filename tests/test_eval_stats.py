@@ -88,9 +88,9 @@ def test_markdown_table_is_the_papers_layout():
     assert "| open_drawer | 3/4 | 0/4 |" in text
 
 
-def test_report_orders_sequences_and_summarises_each_type():
+def test_report_orders_sequences_and_summarises_each_subset():
     rep = example_report()
-    assert [(s["type"], s["sequence_id"]) for s in rep["sequences"]] == \
+    assert [(s["subset"], s["sequence_id"]) for s in rep["sequences"]] == \
         [("lang", i) for i in range(4)] + [("vos", i) for i in range(4)]
     assert rep["summary"]["lang"]["lh"] == [0.75, 0.5, 0.5, 0.25, 0.25]
     assert rep["summary"]["vos"]["avg_len"] == 0.0
@@ -131,9 +131,9 @@ def test_bar_plot_heights_follow_the_rates(tmp_path):
 
 
 def test_the_legend_is_inside_the_figure(tmp_path):
-    """Five types: every type's legend patch is drawn whole in the figure's last rows (it used to be clipped)."""
+    """Five subsets: every subset's legend patch is drawn whole in the figure's last rows (it used to be clipped)."""
     rep = example_report()
-    rep["types"] = ["lang", "vos", "oif", "vgr", "vdl"]
+    rep["subsets"] = ["lang", "vos", "oif", "vgr", "vdl"]
     rep["summary"].update({t: rep["summary"]["lang"] for t in ("oif", "vgr", "vdl")})
     png = write_report(tmp_path, rep)["plot"]
     assert np.asarray(Image.open(png)).shape[:2] == (460, 800)
@@ -150,7 +150,7 @@ def test_report_files_are_byte_identical_for_the_same_results(tmp_path):
     for name in ("results.json", "results.md", "results.png"):
         assert (a / name).read_bytes() == (b / name).read_bytes(), name
     data = json.loads((a / "results.json").read_text())
-    assert data["format"] == "oe-bench-eval/1" and len(data["sequences"]) == 8
+    assert data["format"] == "oe-bench-eval/2" and len(data["sequences"]) == 8
 
 
 def test_estimate_reproduces_the_recipes_wall_times():
@@ -186,15 +186,15 @@ def test_a_report_with_0_and_100_percent_rows_at_300_sequences_is_complete(tmp_p
     assert "| Lang | 100.0% (98.7–100.0) |" in (tmp_path / "results.md").read_text()
 
 
-def test_the_papers_cross_type_average_leaves_lang_out():
+def test_the_papers_cross_subset_average_leaves_lang_out():
     results = [result(i, c, t) for t, cs in (("lang", [5, 5]), ("vos", [3, 1]), ("oif", [2, 0]), ("vgr", [1, 1]))
                for i, c in enumerate(cs)]
     rep = build_report(results, ["lang", "vos", "oif", "vgr"], {})
-    assert rep["average"] == {"types": ["vos", "oif", "vgr"], "avg_len": pytest.approx((2 + 1 + 1) / 3)}
+    assert rep["average"] == {"subsets": ["vos", "oif", "vgr"], "avg_len": pytest.approx((2 + 1 + 1) / 3)}
     text = markdown(rep)
     assert "| Avg. Len | 5.00 | 2.00 | 1.00 | 1.00 | 1.33 |" in text and "mean over VOS, OIF, VGR" in text
     two = build_report(results[:4], ["lang", "vos"], {})
-    assert two["average"] == {"types": ["lang", "vos"], "avg_len": 3.5}  # fewer than two open-ended types: all
+    assert two["average"] == {"subsets": ["lang", "vos"], "avg_len": 3.5}  # fewer than two open-ended subsets: all
     assert build_report(results[:2], ["lang"], {})["average"] is None and "| avg |" not in markdown(
         build_report(results[:2], ["lang"], {}))
 

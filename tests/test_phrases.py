@@ -9,8 +9,8 @@ import pytest
 from typer.testing import CliRunner
 
 from oe_data.errors import ConfigError
-from oe_data.instructions.phrases import Match, Vocabulary, load_vocabulary, merge, read_vocabulary_file
 from oe_data.sources.calvin.vocabulary import VOCABULARY as BUILTIN
+from oe_data.subsets.phrases import Match, Vocabulary, load_vocabulary, merge, read_vocabulary_file
 
 
 def pieces(vocab: Vocabulary, text: str) -> list:
@@ -100,6 +100,21 @@ def test_user_file_extends_and_overrides(tmp_path):
     assert [m.object for m in v.find("open the cabinet")] == ["drawer"]
     assert "cabinet" not in v.phrases["slider"] and "sliding door" in v.phrases["slider"]
     assert v.objects[: len(BUILTIN)] == list(BUILTIN) and v.objects[-1] == "mug"
+
+
+def test_object_name_aliases_come_from_the_source(tmp_path):
+    from oe_data.sources.calvin.names import ALIASES
+    from oe_data.sources.calvin.split import CalvinSplit
+
+    path = tmp_path / "vocab.json"
+    path.write_text(json.dumps({"Sliding Door": ["panel"], "block_red": "scarlet cube", "mug": ["cup"]}))
+    assert CalvinSplit.vocabulary_aliases.fget(None) is ALIASES  # what the bank passes for a CALVIN source
+    calvin = load_vocabulary(str(path), BUILTIN, ALIASES)
+    assert [m.object for m in calvin.find("the panel, the scarlet cube, the cup")] == ["slider", "red_block", "mug"]
+    assert calvin.phrases == load_vocabulary(str(path)).phrases  # the default is CALVIN's vocabulary and aliases
+    # A source without aliases: the names stay the user's own (lower case, spaces as underscores).
+    plain = load_vocabulary(str(path), {"bowl": ("bowl",)})
+    assert plain.objects == ["bowl", "sliding_door", "block_red", "mug"]
 
 
 def test_merge_without_extra_is_builtin():

@@ -18,9 +18,9 @@ from cli.data import app as data_app
 from oe_data import images
 from oe_data.config import ConvertConfig
 from oe_data.convert import convert
-from oe_data.instructions.phrases import load_vocabulary
-from oe_data.objects.bank import ObjectBank
+from oe_data.objects.pool import ObjectPool
 from oe_data.shards.reader import ShardSet
+from oe_data.subsets.phrases import load_vocabulary
 from oe_train import checkpoint
 from oe_train.action_tokenizer import ActionTokenizer
 from oe_train.data import ObjectDraws, ShardExamples
@@ -41,7 +41,7 @@ def reviewed(tmp_path_factory):
     runner = CliRunner()
     sheet = runner.invoke(data_app, ["objects", "review", str(first), "--out", str(root / "sheet.png")])
     assert sheet.exit_code == 0, sheet.output
-    crops = ObjectBank.from_shards(first).crops
+    crops = ObjectPool.from_shards(first).crops
     pink = [c for c in crops if c.object == "pink_block"]
     red = [c for c in crops if c.object == "red_block"]
     assert len(pink) >= 2 and len(red) >= 1
@@ -75,7 +75,7 @@ def test_reconversion_with_a_reviewed_bank_never_uses_rejected_crops(reviewed):
     manifest = ShardSet(reviewed["again"]).manifest
     assert manifest["counts"]["skipped"]["vos"] == 2 and manifest["counts"]["samples"]["vos"] == 14
     # The reused bank keeps its review: same crops, same statuses.
-    bank = ObjectBank.from_shards(reviewed["again"]).crops
+    bank = ObjectPool.from_shards(reviewed["again"]).crops
     assert {c.crop_id: c.status for c in bank} == {cid: ("rejected" if cid in reviewed["rejected"] else c.status)
                                                    for cid, c in reviewed["crops"].items()}
     info = CliRunner().invoke(data_app, ["info", str(reviewed["again"])])

@@ -83,7 +83,7 @@ def converted(sim_mini, tmp_path_factory):
 
 
 def test_convert_writes_vos_samples(converted):
-    from oe_data.instructions.phrases import load_vocabulary
+    from oe_data.subsets.phrases import load_vocabulary
     from oe_data.shards.reader import ShardSet
 
     out, manifest = converted

@@ -52,8 +52,8 @@ class EnvWorker:
             self._build()
             recorder = None
             if record and self.video_dir:
-                path = Path(self.video_dir) / video_name(seq.type, seq.sequence_id, self.video_format)
-                recorder = VideoRecorder(path, f"{reports.display(seq.type)} #{seq.sequence_id}", seq.tasks,
+                path = Path(self.video_dir) / video_name(seq.subset, seq.sequence_id, self.video_format)
+                recorder = VideoRecorder(path, f"{reports.display(seq.subset)} #{seq.sequence_id}", seq.tasks,
                                          self.video_format)
             try:
                 result = run_sequence(self.env, self.oracle, self.policy, seq, self.rollout, recorder)
@@ -84,7 +84,7 @@ class EnvWorker:
             for _ in range(3):
                 obs = LazyObservation(state, self.env.get_obs, rendered=every)
                 t = time.perf_counter()
-                chunk = as_chunk(self.policy.act(obs, list(sub.instruction)), f"calibration on {seq.type} "
+                chunk = as_chunk(self.policy.act(obs, list(sub.instruction)), f"calibration on {seq.subset} "
                                  f"sequence {seq.sequence_id}")
                 acts.append(time.perf_counter() - t)
             per_call = min(self.rollout.execute_steps or len(chunk), len(chunk))

@@ -18,10 +18,10 @@ from oe_data.errors import ConfigError
 
 @dataclass(frozen=True)
 class Selection:
-    types: tuple[str, ...] | None = None  # None = every type of the suite, in its order
+    subsets: tuple[str, ...] | None = None  # None = every subset of the suite, in its order
     start: int | None = None  # sequence ids in [start, stop) (python slice semantics on the ids)
     stop: int | None = None
-    limit: int | None = None  # at most this many sequences per type (after the range)
+    limit: int | None = None  # at most this many sequences per subset (after the range)
 
     def keep(self, sequence_id: int) -> bool:
         return (self.start is None or sequence_id >= self.start) and (self.stop is None or sequence_id < self.stop)
@@ -43,10 +43,10 @@ def parse_range(text: str | None) -> tuple[int | None, int | None]:
 
 @dataclass
 class Inputs:
-    """The selected sequences, the type order, what the report says about the source, and the env's dataset."""
+    """The selected sequences, the subset order, what the report says about the source, and the env's dataset."""
 
     sequences: list[SequenceSpec]
-    types: list[str]
+    subsets: list[str]
     meta: dict
     dataset: str | None  # where the env's merged_config.yaml lives, when the source says
 
@@ -69,20 +69,20 @@ def suite_inputs(path: Path, selection: Selection) -> Inputs:
     from oe_bench.suite import open_suite
 
     suite = open_suite(path)  # SuiteError (one line) for a missing manifest or an unknown format version
-    types = list(selection.types or suite.types)
-    unknown = [t for t in types if t not in suite.types]
+    subsets = list(selection.subsets or suite.subsets)
+    unknown = [t for t in subsets if t not in suite.subsets]
     if unknown:
-        raise ConfigError(f"suite has no type {', '.join(unknown)} (it has {', '.join(suite.types)})", path)
+        raise ConfigError(f"suite has no subset {', '.join(unknown)} (it has {', '.join(suite.subsets)})", path)
     specs = []
-    for type_ in types:
-        chosen = [s for s in suite.sequences(type_) if selection.keep(s.sequence_id)]
+    for subset in subsets:
+        chosen = [s for s in suite.sequences(subset) if selection.keep(s.sequence_id)]
         specs += [suite_spec(s, path) for s in chosen[: selection.limit]]
     m = suite.manifest
     fingerprint = hashlib.sha256(json.dumps(sorted(f["sha256"] for f in m["files"])).encode()).hexdigest()
     meta = {"kind": m.get("kind"), "path": str(path.resolve()), "format_version": m.get("format_version"),
             "level": m.get("level"), "seed": m.get("seed"), "fingerprint": fingerprint}
     source = m.get("source") or {}
-    return Inputs(specs, types, meta, source.get("path"))
+    return Inputs(specs, subsets, meta, source.get("path"))
 
 
 def suite_spec(seq, where: Path) -> SequenceSpec:
@@ -97,13 +97,13 @@ def suite_spec(seq, where: Path) -> SequenceSpec:
                 try:
                     parts.append(images.decode(seg.image))
                 except ValueError:
-                    raise ConfigError(f"{seq.type} sequence {seq.sequence_id} subtask {i}: instruction image is not "
+                    raise ConfigError(f"{seq.subset} sequence {seq.sequence_id} subtask {i}: instruction image is not "
                                       "decodable", where) from None
             else:
-                raise ConfigError(f"{seq.type} sequence {seq.sequence_id} subtask {i}: instruction references a "
+                raise ConfigError(f"{seq.subset} sequence {seq.sequence_id} subtask {i}: instruction references a "
                                   "dataset frame; suites must inline their images", where)
         subtasks.append(SubtaskSpec(sub.task, tuple(parts), fallback=fallback_of(sub.provenance)))
-    return SequenceSpec(int(seq.sequence_id), seq.type, np.asarray(seq.robot_obs, np.float64),
+    return SequenceSpec(int(seq.sequence_id), seq.subset, np.asarray(seq.robot_obs, np.float64),
                         np.asarray(seq.scene_obs, np.float64), tuple(subtasks))
 
 
@@ -122,8 +122,8 @@ def replay_inputs(path: Path, selection: Selection, key: str = "actions") -> Inp
 
     split_dir = path if (path / "ep_start_end_ids.npy").is_file() else path / "validation"
     split = CalvinSplit(split_dir)
-    if selection.types and tuple(selection.types) != ("lang",):
-        raise ConfigError("a CALVIN split replays as type lang only", path)
+    if selection.subsets and tuple(selection.subsets) != ("lang",):
+        raise ConfigError("a CALVIN split replays as subset lang only", path)
     # Windows overlap and every replay runs to its episode's end: decompress each frame's actions once.
     action = lru_cache(maxsize=None)(lambda t: split.read(t, (key,))[key])
     specs = []

@@ -12,7 +12,7 @@ from oe_bench.evaluate.stats import summarize
 from oe_data.shards.files import atomic
 from oe_data.subsets import registry
 
-REPORT_FORMAT = "oe-bench-eval/1"
+REPORT_FORMAT = "oe-bench-eval/2"  # 2: "subsets"/"subset" where 1 said "types"/"type"
 RESULTS_JSON = "results.json"
 RESULTS_MD = "results.md"
 RESULTS_PNG = "results.png"
@@ -27,10 +27,10 @@ def build_report(results: Sequence[SequenceResult], subsets: Sequence[str], meta
     """Everything the report files show; depends only on the results and meta, never on timing or scheduling."""
     order = sequence_order(subsets)
     ordered = sorted(results, key=lambda r: order(r.key))
-    by_subset = {t: [r for r in ordered if r.type == t] for t in subsets}
+    by_subset = {t: [r for r in ordered if r.subset == t] for t in subsets}
     summary = {t: summarize(t, rs).to_dict() for t, rs in by_subset.items() if rs}
     shown = [t for t in subsets if by_subset[t]]
-    return {"format": REPORT_FORMAT, **dict(meta), "types": shown, "summary": summary,
+    return {"format": REPORT_FORMAT, **dict(meta), "subsets": shown, "summary": summary,
             "average": cross_subset_average(summary, shown), "sequences": [r.to_dict() for r in ordered]}
 
 
@@ -41,7 +41,7 @@ def cross_subset_average(summary: Mapping, subsets: Sequence[str]) -> dict | Non
         return None
     over = [t for t in subsets if t != "lang"]
     over = over if len(over) >= 2 else list(subsets)
-    return {"types": over, "avg_len": sum(summary[t]["avg_len"] for t in over) / len(over)}
+    return {"subsets": over, "avg_len": sum(summary[t]["avg_len"] for t in over) / len(over)}
 
 
 def _pct(x: float) -> str:
@@ -51,12 +51,12 @@ def _pct(x: float) -> str:
 def markdown(report: dict) -> str:
     cols = [f"LH-{i}" for i in range(1, HORIZON + 1)]
     lines = ["| Subset | " + " | ".join(cols) + " | Avg. Len |", "|---" * (len(cols) + 2) + "|"]
-    for t in report["types"]:
+    for t in report["subsets"]:
         s = report["summary"][t]
         cells = [f"{_pct(v)}% ({_pct(lo)}–{_pct(hi)})" for v, (lo, hi) in zip(s["lh"], s["lh_ci"])]
         lo, hi = s["avg_len_ci"]
         lines.append(f"| {display(t)} | " + " | ".join(cells) + f" | {s['avg_len']:.2f} ({lo:.2f}–{hi:.2f}) |")
-    counts = ", ".join(f"{display(t)} {report['summary'][t]['n']}" for t in report["types"])
+    counts = ", ".join(f"{display(t)} {report['summary'][t]['n']}" for t in report["subsets"])
     env = report.get("env", {})
     notes = [
         "",
@@ -77,23 +77,23 @@ def _average_table(report: dict) -> list[str]:
     avg = report.get("average")
     if not avg:
         return []
-    subsets = report["types"]
+    subsets = report["subsets"]
     head = "| | " + " | ".join(display(t) for t in subsets) + " | avg |"
     row = "| Avg. Len | " + " | ".join(f"{report['summary'][t]['avg_len']:.2f}" for t in subsets) + \
         f" | {avg['avg_len']:.2f} |"
-    over = ", ".join(display(t) for t in avg["types"])
-    return ["", f"Avg. Len per subset; avg: the mean over {over} (the paper's cross-type average).", "", head,
+    over = ", ".join(display(t) for t in avg["subsets"])
+    return ["", f"Avg. Len per subset; avg: the mean over {over} (the paper's cross-subset average).", "", head,
             "|---" * (len(subsets) + 2) + "|", row]
 
 
 def _fallback_notes(report: dict) -> list[str]:
     """Per subset: subtasks whose instruction the suite built as a fallback (oe-bench build --allow-fallback)."""
     lines = []
-    for t in report["types"]:
+    for t in report["subsets"]:
         fb = report["summary"][t].get("fallbacks") or {}
         if not fb:
             continue
-        chains = [r for r in report["sequences"] if r["type"] == t]
+        chains = [r for r in report["sequences"] if r["subset"] == t]
         total, attempted = sum(len(r["tasks"]) for r in chains), sum(len(r["subtasks"]) for r in chains)
         kinds = "; ".join(f"{k}: {c['subtasks']} ({c['attempted']} attempted, {c['success']} solved)"
                           for k, c in fb.items())
@@ -107,7 +107,7 @@ def _fallback_notes(report: dict) -> list[str]:
 
 
 def _task_table(report: dict) -> list[str]:
-    subsets = report["types"]
+    subsets = report["subsets"]
     tasks = sorted({task for t in subsets for task in report["summary"][t]["tasks"]})
     lines = ["| Task | " + " | ".join(display(t) for t in subsets) + " |", "|---" * (len(subsets) + 1) + "|"]
     for task in tasks:
@@ -127,7 +127,7 @@ def bar_plot(report: dict, path: Path) -> None:
     import matplotlib.pyplot as plt
     import numpy as np
 
-    subsets = report["types"]
+    subsets = report["subsets"]
     # Constrained layout keeps the legend below the axes inside the figure (tight_layout clipped it).
     fig, ax = plt.subplots(figsize=(8, 4.6), dpi=100, layout="constrained")
     width = 0.8 / max(1, len(subsets))
@@ -165,6 +165,6 @@ def write_report(out: Path, report: dict) -> dict[str, Path]:
     paths = {"json": out / RESULTS_JSON, "markdown": out / RESULTS_MD, "plot": out / RESULTS_PNG}
     write_text(paths["json"], json.dumps(report, indent=1, sort_keys=False) + "\n")
     write_text(paths["markdown"], markdown(report))
-    if report["types"]:
+    if report["subsets"]:
         bar_plot(report, paths["plot"])
     return paths

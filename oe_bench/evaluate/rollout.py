@@ -48,14 +48,14 @@ class SequenceSpec:
     """One chain to roll out: the state to reset to and its subtasks."""
 
     sequence_id: int
-    type: str  # instruction type (lang, vos, oif, vgr, vdl, ...)
+    subset: str  # the suite's subset (lang, vos, oif, vgr, vdl, ...)
     robot_obs: np.ndarray  # (15,)
     scene_obs: np.ndarray  # (24,)
     subtasks: tuple[SubtaskSpec, ...]
 
     @property
     def key(self) -> tuple[str, int]:
-        return (self.type, self.sequence_id)
+        return (self.subset, self.sequence_id)
 
     @property
     def tasks(self) -> list[str]:
@@ -84,7 +84,7 @@ class SubtaskResult:
 class SequenceResult:
     """What one chain reached; `completed` is CALVIN's per-sequence result (0..5)."""
 
-    type: str
+    subset: str
     sequence_id: int
     tasks: list[str]
     completed: int
@@ -94,7 +94,7 @@ class SequenceResult:
 
     @property
     def key(self) -> tuple[str, int]:
-        return (self.type, self.sequence_id)
+        return (self.subset, self.sequence_id)
 
     @property
     def env_steps(self) -> int:
@@ -108,7 +108,8 @@ class SequenceResult:
     @classmethod
     def from_dict(cls, d: dict) -> "SequenceResult":
         subs = [SubtaskResult(**s) for s in d["subtasks"]]
-        return cls(d["type"], int(d["sequence_id"]), list(d["tasks"]), int(d["completed"]), subs, d.get("failure"),
+        subset = d["subset"] if "subset" in d else d["type"]  # "type": logs written before the rename
+        return cls(subset, int(d["sequence_id"]), list(d["tasks"]), int(d["completed"]), subs, d.get("failure"),
                    list(d.get("fallbacks", [])))
 
 
@@ -121,7 +122,7 @@ def run_sequence(env: RolloutEnv, oracle: TaskOracle, policy: Policy, seq: Seque
                  config: RolloutConfig = RolloutConfig(), observer: Observer | None = None) -> SequenceResult:
     """Roll out one chain as CALVIN's evaluate_sequence does; a policy error names the sequence, subtask and step."""
     env.reset(seq.robot_obs, seq.scene_obs)
-    result = SequenceResult(seq.type, seq.sequence_id, seq.tasks, 0)
+    result = SequenceResult(seq.subset, seq.sequence_id, seq.tasks, 0)
     if any(s.fallback for s in seq.subtasks):
         result.fallbacks = [s.fallback for s in seq.subtasks]
     for index, sub in enumerate(seq.subtasks):
@@ -147,7 +148,7 @@ def _run_subtask(env, oracle, policy, seq: SequenceSpec, index: int, sub: Subtas
     calls = 0
     for step in range(config.max_steps):
         if not plan:
-            where = f"{seq.type} sequence {seq.sequence_id}, subtask {index} ({sub.task}), step {step}"
+            where = f"{seq.subset} sequence {seq.sequence_id}, subtask {index} ({sub.task}), step {step}"
             chunk = as_chunk(policy.act(obs, instruction), where)
             calls += 1
             plan = list(chunk[: config.execute_steps] if config.execute_steps else chunk)
@@ -184,7 +185,7 @@ class _Looks:
         return LazyObservation(obs, self.env.get_obs, rendered)
 
 
-def sequence_order(types: Sequence[str]) -> Callable[[tuple[str, int]], tuple[int, int]]:
-    """Sort key for (type, sequence_id): types in the given order, then sequence id (the report's order)."""
-    rank = {t: i for i, t in enumerate(types)}
+def sequence_order(subsets: Sequence[str]) -> Callable[[tuple[str, int]], tuple[int, int]]:
+    """Sort key for (subset, sequence_id): subsets in the given order, then sequence id (the report's order)."""
+    rank = {t: i for i, t in enumerate(subsets)}
     return lambda key: (rank.get(key[0], len(rank)), key[1])

@@ -39,7 +39,7 @@ class RunOptions:
     # Address of a running Ray cluster, ray://... or host:port (with --executor ray; default: start a local one).
     ray_address: str | None = None
     resume: bool = False  # continue an interrupted evaluation in --out (keeps finished sequences)
-    videos: int = 0  # record rollout videos of the first N sequences of each type
+    videos: int = 0  # record rollout videos of the first N sequences of each subset
     video_format: str = "mp4"  # video container: mp4 or gif
     calibrate_steps: int = 8  # env steps timed before the run for the time estimate; 0 skips it
     # Load the model once and serve it (batched) to every env worker (default: when there is more than one worker).
@@ -108,7 +108,7 @@ def _check_run(out: Path, identity: dict, resume: bool) -> None:
 # -- the evaluation ------------------------------------------------------------------------------------------------
 
 
-def run_evaluation(sequences: Sequence[SequenceSpec], types: Sequence[str], env_factory, policy_factory,
+def run_evaluation(sequences: Sequence[SequenceSpec], subsets: Sequence[str], env_factory, policy_factory,
                    out: str | Path, rollout: RolloutConfig = RolloutConfig(), options: RunOptions = RunOptions(),
                    meta: dict | None = None, progress: Progress | None = None) -> dict:
     """Roll out every sequence not yet in OUT's log, then write the report (results.json / .md / .png)."""
@@ -124,8 +124,8 @@ def run_evaluation(sequences: Sequence[SequenceSpec], types: Sequence[str], env_
     done = read_log(log_path) if options.resume else {}
     selected = {s.key for s in sequences}
     items = _todo(sequences, done, options.videos)
-    totals = {t: sum(1 for s in sequences if s.type == t) for t in types}
-    lengths = {t: [r.completed for k, r in done.items() if k in selected and k[0] == t] for t in types}
+    totals = {t: sum(1 for s in sequences if s.subset == t) for t in subsets}
+    lengths = {t: [r.completed for k, r in done.items() if k in selected and k[0] == t] for t in subsets}
     emit("plan", {"totals": totals, "done": {t: len(v) for t, v in lengths.items()}, "todo": len(items),
                   "lh": {t: chain_rates(v) for t, v in lengths.items()}})
 
@@ -150,15 +150,15 @@ def run_evaluation(sequences: Sequence[SequenceSpec], types: Sequence[str], env_
                     r = SequenceResult.from_dict(d)
                     done[r.key] = r
                     steps += r.env_steps
-                    lengths[r.type].append(r.completed)
-                    emit("sequence", {"type": r.type, "done": len(lengths[r.type]), "total": totals[r.type],
-                                      "lh": chain_rates(lengths[r.type]), "avg_len": average_length(lengths[r.type]),
+                    lengths[r.subset].append(r.completed)
+                    emit("sequence", {"subset": r.subset, "done": len(lengths[r.subset]), "total": totals[r.subset],
+                                      "lh": chain_rates(lengths[r.subset]), "avg_len": average_length(lengths[r.subset]),
                                       "result": d})
     wall = time.perf_counter() - started
     timing.update({"wall_s": wall, "env_steps": steps, "steps_per_s": steps / wall if wall > 0 and steps else None})
 
     results = [r for k, r in done.items() if k in selected]
-    report = reports.build_report(results, types, report_meta)
+    report = reports.build_report(results, subsets, report_meta)
     paths = reports.write_report(out, report)
     _write_json(out / TIMING_JSON, timing)
     emit("done", {"paths": {k: str(v) for k, v in paths.items()}, "timing": timing})
@@ -174,11 +174,11 @@ def _report_meta(env_factory, policy_factory, rollout: RolloutConfig, meta: dict
 
 
 def _todo(sequences: Sequence[SequenceSpec], done: dict, videos: int) -> list[tuple[SequenceSpec, bool]]:
-    """(sequence, record a video) for each sequence not yet done; videos go to the first `videos` of each type."""
+    """(sequence, record a video) for each sequence not yet done; videos go to the first `videos` of each subset."""
     rank: dict[str, int] = {}
     items = []
     for seq in sequences:
-        position = rank[seq.type] = rank.get(seq.type, -1) + 1  # position within its type, in the given order
+        position = rank[seq.subset] = rank.get(seq.subset, -1) + 1  # position within its subset, in the given order
         if seq.key not in done:
             items.append((seq, position < videos))
     return items
@@ -233,9 +233,9 @@ class EvalConfig:
     # (replay:rel).
     policy: str
     out: str  # results folder: results.json, results.md, results.png, videos/
-    types: tuple[str, ...] | None = None  # comma-separated instruction types (default: all of the suite)
+    subsets: tuple[str, ...] | None = None  # comma-separated subsets to evaluate (default: all of the suite)
     sequences: str | None = None  # sequence ids START:STOP, e.g. 0:50 for a quick look
-    limit: int | None = None  # at most this many sequences per type
+    limit: int | None = None  # at most this many sequences per subset
     max_steps: int = EP_LEN  # env steps per subtask (CALVIN: 360)
     # Actions of each predicted chunk executed before re-planning (default: the whole chunk).
     execute_steps: int | None = None
@@ -268,7 +268,7 @@ def evaluate(config: EvalConfig, progress: Progress | None = None) -> dict:
     """`oe-bench eval`: load the sequences, build the env spec and the policy factory, run, report."""
     factory = parse_policy(config.policy, config.device)
     start, stop = parse_range(config.sequences)
-    selection = Selection(config.types, start, stop, config.limit)
+    selection = Selection(config.subsets, start, stop, config.limit)
     replay_key = "rel_actions" if factory == ReplayFactory("rel") else "actions"
     inputs = load_inputs(config.suite, selection, replay_key)
     if isinstance(factory, ReplayFactory) and inputs.meta.get("kind") != "calvin-split":
@@ -277,5 +277,5 @@ def evaluate(config: EvalConfig, progress: Progress | None = None) -> dict:
     env_factory = make_env_factory(config.dataset or inputs.dataset, config.render)
     env_factory.check()
     rollout = RolloutConfig(config.max_steps, config.execute_steps, config.render_every_step)
-    return run_evaluation(inputs.sequences, inputs.types, env_factory, factory, config.out, rollout, config.run,
+    return run_evaluation(inputs.sequences, inputs.subsets, env_factory, factory, config.out, rollout, config.run,
                           inputs.meta, progress)

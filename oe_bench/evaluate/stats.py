@@ -61,10 +61,10 @@ def bootstrap_mean_interval(values: Sequence[float], seed: int = BOOTSTRAP_SEED,
 
 
 @dataclass
-class TypeSummary:
-    """The paper's row for one instruction type."""
+class SubsetSummary:
+    """The paper's row for one subset."""
 
-    type: str
+    subset: str
     n: int
     lh: list[float]  # LH-1..LH-5
     lh_ci: list[tuple[float, float]]  # Wilson 95% interval of each
@@ -106,11 +106,11 @@ def fallback_counts(results: Iterable[SequenceResult]) -> dict[str, dict[str, in
     return {k: counts[k] for k in sorted(counts)}
 
 
-def summarize(type_: str, results: Sequence[SequenceResult], horizon: int = HORIZON) -> TypeSummary:
-    """Summary of one type's results."""
+def summarize(subset: str, results: Sequence[SequenceResult], horizon: int = HORIZON) -> SubsetSummary:
+    """Summary of one subset's results."""
     lengths = [r.completed for r in results]
     n = len(lengths)
     lh = chain_rates(lengths, horizon)
     cis = [wilson_interval(sum(1 for x in lengths if x >= i), n) for i in range(1, horizon + 1)]
-    return TypeSummary(type_, n, lh, cis, average_length(lengths), bootstrap_mean_interval(lengths),
+    return SubsetSummary(subset, n, lh, cis, average_length(lengths), bootstrap_mean_interval(lengths),
                        task_counts(results), fallback_counts(results))

@@ -17,8 +17,8 @@ CAPTION_H = 22
 VIEW = 200  # each view is scaled to VIEW x VIEW
 
 
-def video_name(type_: str, sequence_id: int, fmt: str) -> str:
-    return f"{type_}-{sequence_id:05d}.{fmt}"
+def video_name(subset: str, sequence_id: int, fmt: str) -> str:
+    return f"{subset}-{sequence_id:05d}.{fmt}"
 
 
 def compose(obs: dict, caption: str) -> np.ndarray:

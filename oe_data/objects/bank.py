@@ -17,13 +17,13 @@ from oe_data.config import ConvertConfig
 from oe_data.detect.base import Detection, Detector, FrameContext
 from oe_data.detect.registry import OPEN_VOCABULARY, make_detector
 from oe_data.errors import ShardError
-from oe_data.instructions.phrases import load_vocabulary
 from oe_data.objects import filters
 from oe_data.objects.filters import PoolConfig
 from oe_data.objects.pool import ObjectPool
 from oe_data.schema import OBJECTS
 from oe_data.shards.files import read_table, write_table
 from oe_data.sources.calvin import scene as calvin_scene
+from oe_data.subsets.phrases import load_vocabulary
 
 STATUSES = ("ok", "flagged", "rejected")
 FRAME_KEYS = ("rgb_static", "scene_obs", "robot_obs")
@@ -173,7 +173,8 @@ def detect_crops(split, frames: Sequence[int], objects: Sequence[str], detector:
 def build_crops(split, config: ConvertConfig, detector: Detector | None = None, cfg: PoolConfig = PoolConfig(),
                 progress: Progress | None = None) -> tuple[list[Crop], Counter]:
     """Every crop of the bank (sorted by object, scene, frame) and the count of filtered boxes per reason."""
-    vocabulary = load_vocabulary(config.vocabulary, split.vocabulary)  # the source's own vocabulary by default
+    # The source's own vocabulary (and its object-name aliases) by default.
+    vocabulary = load_vocabulary(config.vocabulary, split.vocabulary, getattr(split, "vocabulary_aliases", None))
     objects = vocabulary.objects
     detector = detector or make_detector(config.detector, config.detector_model, scene_model=split.scene_model)
     per_scene = {scene: sample_frames(split, scene, config.objects_per_scene, config.seed) for scene in split.scenes}
@@ -233,8 +234,6 @@ def copy_bank(source: Path, out: Path) -> dict[str, dict]:
 
 # -- reading ----------------------------------------------------------------------------------------
 
-
-ObjectBank = ObjectPool  # the name oe_train.data imports; one class: oe_data.objects.pool.ObjectPool
 
 
 def read_objects(path: Path) -> pa.Table:

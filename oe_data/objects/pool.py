@@ -11,7 +11,7 @@ from typing import Any, Protocol
 import numpy as np
 import pyarrow as pa
 
-from oe_data.instructions.phrases import Vocabulary, load_vocabulary
+from oe_data.subsets.phrases import Vocabulary, load_vocabulary
 
 USABLE = ("ok", "flagged")  # draw order of statuses; "rejected" items are never drawn
 
@@ -95,8 +95,6 @@ class ObjectPool:
         if not pool:
             raise LookupError(f"the object pool has no usable image of '{obj}'")
         return pool[int(rng.integers(len(pool)))]
-
-    draw_crop = draw  # the name oe_train.data calls
 
     def crop_of(self, image: bytes):
         """The item whose PNG is `image` (any status), or None when the image is none of this pool's."""

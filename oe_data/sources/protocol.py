@@ -3,7 +3,8 @@
 plan, job, convert, the manifest, schema, verify, info, preview and the MCAP writer depend on `Source` alone;
 sources are found through oe_data/sources/registry.py. Optional parts: `scene_model` (simulator scene logic:
 object boxes from the recorded state, per-scene names of vector components; None when the source has none,
-e.g. LeRobot) and `vocabulary` (the default VOS object vocabulary {object: phrases}; None: none known).
+e.g. LeRobot), `vocabulary` (the default VOS object vocabulary {object: phrases}; None: none known) and,
+outside the protocol class, `vocabulary_aliases` (other names a user vocabulary file may give its objects).
 `missing_members` names what an object lacks.
 """
 

@@ -6,9 +6,9 @@ from collections.abc import Callable
 
 import numpy as np
 
-from oe_data.instructions.phrases import Match, Vocabulary
 from oe_data.records import Sample, Segment
 from oe_data.subsets.base import BuildContext, PlanItem, Subset
+from oe_data.subsets.phrases import Match, Vocabulary
 
 
 def instruction(text: str, vocabulary: Vocabulary, draw: Callable[[Match], bytes | None]) -> list[Segment]:

@@ -199,6 +199,12 @@ class CalvinSplit:
 
         return VOCABULARY
 
+    @property
+    def vocabulary_aliases(self) -> dict[str, str]:
+        from oe_data.sources.calvin.vocabulary import ALIASES
+
+        return ALIASES
+
     def metadata(self) -> dict:
         """The manifest's "source" section (the contract of protocol.py; CALVIN adds its split name)."""
         return {

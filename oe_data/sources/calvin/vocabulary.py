@@ -1,6 +1,8 @@
-"""CALVIN's object vocabulary: the phrases its annotations use for each object (the default for a CALVIN source)."""
+"""CALVIN's object vocabulary: the phrases its annotations use for each object, and the aliases of their names."""
 
 from __future__ import annotations
+
+from oe_data.sources.calvin.names import ALIASES  # the other names a user vocabulary file may give an object
 
 # The phrases CALVIN's 389 training sentences (FACTS §3.1) and 34 evaluation sentences (§3.2) use for each
 # object, plus a few plain synonyms. "the block" / "the object" / "the handle" name no particular object and
@@ -17,3 +19,5 @@ VOCABULARY: dict[str, tuple[str, ...]] = {
     "switch": ("light switch", "switch"),
     "button": ("button",),
 }
+
+__all__ = ["ALIASES", "VOCABULARY"]

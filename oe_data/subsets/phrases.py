@@ -65,15 +65,16 @@ def _normal(phrase: str) -> str:
     return " ".join(phrase.lower().split())
 
 
-def _object_name(name: str) -> str:
-    from oe_data.sources.calvin.names import canonical_object
+def _object_name(name: str, aliases: Mapping[str, str]) -> str:
+    key = name.strip().lower().replace(" ", "_")
+    return aliases.get(key, key)
 
-    return canonical_object(name) or name.strip().lower().replace(" ", "_")
 
-
-def read_vocabulary_file(path: str | Path) -> dict[str, list[str]]:
-    """A user file {object: [phrases]} (or {object: phrase}); object names may be CALVIN aliases ("sliding door")."""
+def read_vocabulary_file(path: str | Path, aliases: Mapping[str, str] | None = None) -> dict[str, list[str]]:
+    """A user file {object: [phrases]} (or {object: phrase}); object names may be the source's `aliases`
+    ("sliding door" -> slider; None: the default source's, CALVIN's)."""
     path = Path(path)
+    aliases = default_aliases() if aliases is None else aliases
     try:
         data = json.loads(path.read_text())
     except FileNotFoundError:
@@ -90,7 +91,7 @@ def read_vocabulary_file(path: str | Path) -> dict[str, list[str]]:
         phrases = [value] if isinstance(value, str) else value
         if not isinstance(phrases, list) or not all(isinstance(p, str) and p.strip() for p in phrases):
             raise ConfigError("phrases must be a list of non-empty strings", path, key)
-        obj = _object_name(key)
+        obj = _object_name(key, aliases)
         if not _NAME.match(obj):
             raise ConfigError(f"object name {key!r} must be letters, digits, spaces or underscores", path, key)
         for phrase in phrases:
@@ -121,9 +122,19 @@ def default_vocabulary() -> dict[str, tuple[str, ...]]:
     return VOCABULARY
 
 
-def load_vocabulary(path: str | None = None, base: Mapping[str, Sequence[str]] | None = None) -> Vocabulary:
-    """`base` (the source's vocabulary; default_vocabulary() when None), extended by the user's JSON file at `path`."""
-    base = default_vocabulary() if base is None else base
+def default_aliases() -> dict[str, str]:
+    """The object-name aliases that go with default_vocabulary(): CALVIN's."""
+    from oe_data.sources.calvin.vocabulary import ALIASES
+
+    return ALIASES
+
+
+def load_vocabulary(path: str | None = None, base: Mapping[str, Sequence[str]] | None = None,
+                    aliases: Mapping[str, str] | None = None) -> Vocabulary:
+    """`base` (the source's vocabulary, its object names' `aliases`; both default_...() when base is None),
+    extended by the user's JSON file at `path`."""
+    if base is None:
+        base, aliases = default_vocabulary(), default_aliases() if aliases is None else aliases
     if path is None:
         return Vocabulary(base)
-    return Vocabulary(merge(base, read_vocabulary_file(path)))
+    return Vocabulary(merge(base, read_vocabulary_file(path, aliases or {})))
