@@ -33,7 +33,7 @@ from oe_bench.evaluate.standin import ForwardPolicyFactory, StandInEnv, StandInE
 
 REAL_STEP_S = 0.0821  # EVAL_RECIPE §2: one calvin_env step with both cameras, CPU TinyRenderer
 REAL_RESET_S = 0.0774
-FULL_SEQUENCES = 1500  # 300 sequences x 5 instruction types
+FULL_SEQUENCES = 1500  # 300 sequences x 5 subsets
 
 
 def sequences(n: int) -> list[SequenceSpec]:

@@ -66,6 +66,12 @@ def pytest_terminal_summary(terminalreporter) -> None:
 
 
 @pytest.fixture(scope="session")
+def calvin_root() -> Path:
+    """The CALVIN root the ordinary tests convert and read: the committed fixture."""
+    return FIXTURE
+
+
+@pytest.fixture(scope="session")
 def sim_mini() -> Path:
     """The real-simulator CALVIN sample beside the repo; tests that need it skip when it is absent."""
     if not (SIM_MINI / "training").is_dir():

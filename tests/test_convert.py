@@ -29,14 +29,6 @@ def tree_bytes(root: Path) -> dict[str, bytes]:
 
 
 @pytest.fixture(scope="module")
-def calvin_root():
-    """The CALVIN root these tests convert (the committed fixture)."""
-    from tests.conftest import FIXTURE
-
-    return FIXTURE
-
-
-@pytest.fixture(scope="module")
 def mini_shards(calvin_root, tmp_path_factory):
     out = tmp_path_factory.mktemp("shards")
     convert(calvin_root, out, BASIC)

@@ -24,14 +24,6 @@ OBJECTS = ["red_block", "drawer", "led", "slider"]
 
 
 @pytest.fixture(scope="module")
-def calvin_root():
-    """The CALVIN root these tests read (the committed fixture)."""
-    from tests.conftest import FIXTURE
-
-    return FIXTURE
-
-
-@pytest.fixture(scope="module")
 def tiny_dirs(tmp_path_factory):
     """Tiny random OWLv2 and Grounding DINO saved with save_pretrained, as a user's local model folders."""
     from oe_data.detect import grounding_dino, owlv2

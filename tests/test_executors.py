@@ -18,14 +18,6 @@ class Crash(Exception):
     pass
 
 
-@pytest.fixture(scope="module")
-def calvin_root():
-    """The CALVIN root these tests convert (the committed fixture)."""
-    from tests.conftest import FIXTURE
-
-    return FIXTURE
-
-
 def test_resume_across_executors_and_ray_matches_local(calvin_root, tmp_path):
     pytest.importorskip("ray")
     split = CalvinSplit(calvin_root / "validation")

@@ -32,14 +32,6 @@ NS = 1_000_000_000
 
 
 @pytest.fixture(scope="module")
-def calvin_root():
-    """The CALVIN root these tests convert (the committed fixture)."""
-    from tests.conftest import FIXTURE
-
-    return FIXTURE
-
-
-@pytest.fixture(scope="module")
 def converted(calvin_root, tmp_path_factory):
     out = tmp_path_factory.mktemp("mcap") / "shards"
     config = ConvertConfig(subsets=SUBSETS, format="both", shard_size=200)

@@ -34,14 +34,6 @@ def colour_fractions(rgb: np.ndarray) -> dict[str, float]:
 
 
 @pytest.fixture(scope="module")
-def calvin_root():
-    """The CALVIN root these tests convert (the committed fixture)."""
-    from tests.conftest import FIXTURE
-
-    return FIXTURE
-
-
-@pytest.fixture(scope="module")
 def split(calvin_root):
     return CalvinSplit(calvin_root / "training")
 

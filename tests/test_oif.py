@@ -33,14 +33,6 @@ def decode(png: bytes) -> np.ndarray:
     return cv2.cvtColor(cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
 
 
-@pytest.fixture(scope="module")
-def calvin_root():
-    """The CALVIN root these tests convert (the committed fixture)."""
-    from tests.conftest import FIXTURE
-
-    return FIXTURE
-
-
 def test_sample_fields_and_segments():
     ctx = BuildContext(ConvertConfig(oif_style="plain"))
     sample = oif.build(item(), np.random.default_rng(0), ctx)

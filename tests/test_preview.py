@@ -22,14 +22,6 @@ SUBSETS = ("lang", "vdl", "vgr", "oif")
 
 
 @pytest.fixture(scope="module")
-def calvin_root():
-    """The CALVIN root these tests convert (the committed fixture)."""
-    from tests.conftest import FIXTURE
-
-    return FIXTURE
-
-
-@pytest.fixture(scope="module")
 def shards(calvin_root, tmp_path_factory):
     out = tmp_path_factory.mktemp("preview") / "shards"
     convert(calvin_root / "training", out, ConvertConfig(subsets=SUBSETS))

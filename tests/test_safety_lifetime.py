@@ -37,14 +37,6 @@ def _workers(driver: psutil.Process, n: int, timeout: float = 60.0, settle: floa
     raise AssertionError("the pool workers did not start")
 
 
-@pytest.fixture(scope="module")
-def calvin_root():
-    """The CALVIN root these tests convert (the committed fixture)."""
-    from tests.conftest import FIXTURE
-
-    return FIXTURE
-
-
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM])
 def test_workers_die_with_their_driver(sig):
     env = {**os.environ, "PYTHONPATH": str(ROOT)}

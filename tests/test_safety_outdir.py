@@ -28,14 +28,6 @@ BUILD = ("--num-sequences", 2, "--subsets", "lang")
 
 
 @pytest.fixture(scope="module")
-def calvin_root():
-    """The CALVIN root these tests convert (the committed fixture)."""
-    from tests.conftest import FIXTURE
-
-    return FIXTURE
-
-
-@pytest.fixture(scope="module")
 def src(tmp_path_factory) -> Path:
     return make_split(tmp_path_factory.mktemp("safety-outdir") / "training", episodes=((0, 59),), window=20, step=10)
 
