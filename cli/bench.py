@@ -6,32 +6,21 @@ from pathlib import Path
 from typing import Optional
 
 import typer
-from rich.console import Console
 from rich.table import Table
 
 from cli.bench_eval import eval_command, serve_policy_command
-from cli.common import guarded, progress_bar
+from cli.common import guarded, make_app, out_console, progress_bar, split_list
 from cli.options import Opt, Values, from_dataclasses
 from oe_bench.build_config import IMAGE_CODECS, BuildConfig
 from oe_bench.suite import SUBSETS
 from oe_data.errors import ConfigError
 
-app = typer.Typer(
-    help="OE-CALVIN: CALVIN's evaluation chains with open-ended multimodal instructions (base and hard suites).",
-    no_args_is_help=True,
-    add_completion=False,
-    pretty_exceptions_enable=False,
-)
-out_console = Console()
-
-
-def _subsets(text: str) -> tuple[str, ...]:
-    return tuple(t.strip() for t in text.split(",") if t.strip())
+app = make_app("OE-CALVIN: CALVIN's evaluation chains with open-ended multimodal instructions (base and hard suites).")
 
 
 # How the BuildConfig fields differ on the command line from their names, types and defaults.
 BUILD_OPTIONS = {
-    "subsets": Opt(type=str, parse=lambda text, _: _subsets(text), show=",".join,
+    "subsets": Opt(type=str, parse=lambda text, _: split_list(text), show=",".join,
                    note="Comma-separated, from: " + ", ".join(SUBSETS) + "."),
     "object_images": Opt(type=Optional[Path]),
     "image_codec": Opt(note="One of: " + ", ".join(IMAGE_CODECS) + "."),
@@ -57,7 +46,7 @@ def build(
         if types is not None:  # the deprecated name, kept for old scripts
             if values.raw.get("subsets") is not None:
                 raise ConfigError("give --subsets only (--types is its deprecated name)")
-            extra["subsets"] = _subsets(types)
+            extra["subsets"] = split_list(types)
         config = values.build(BuildConfig, **extra)
         with progress_bar("sequences") as update:
             return build_suite(src, out, config, update, overwrite=overwrite, workers=workers)
@@ -122,7 +111,7 @@ def show(suite: Path = typer.Argument(..., help="A suite folder."),
     def go():
         other = open_suite(compare) if compare is not None else None
         wanted = subsets or types
-        return draw(open_suite(suite), sequence, out, list(_subsets(wanted)) if wanted else None, other)
+        return draw(open_suite(suite), sequence, out, list(split_list(wanted)) if wanted else None, other)
 
     path = guarded(go, debug)
     typer.echo(f"wrote {path}")

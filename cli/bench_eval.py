@@ -13,15 +13,13 @@ from typing import Optional
 import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-from cli.common import console, guarded
+from cli.common import console, guarded, split_list
 from cli.options import Opt, Values, from_dataclasses
 from oe_bench.evaluate.runner import EvalConfig, RunOptions
 
 
 def _subsets(text: Optional[str]) -> Optional[tuple[str, ...]]:
-    if not text:
-        return None
-    return tuple(t.strip() for t in text.split(",") if t.strip())
+    return split_list(text or "") or None  # None: every subset of the suite
 
 
 def _lh(rates) -> str:

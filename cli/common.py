@@ -14,7 +14,14 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TaskProgressC
 from cli.failures import is_data_failure, one_line
 from oe_data.errors import ConfigError, OEWarning
 
-console = Console(stderr=True)
+console = Console(stderr=True)  # progress, warnings and errors
+out_console = Console()  # tables and results (stdout)
+
+
+def make_app(help: str | None = None) -> typer.Typer:
+    """A Typer app as every oe-vla command line makes it: help when run bare, no shell completion, plain errors."""
+    options = {"help": help} if help is not None else {}  # unset, Typer takes the help from the command
+    return typer.Typer(no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False, **options)
 
 
 def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:

@@ -6,10 +6,9 @@ from pathlib import Path
 from typing import Optional
 
 import typer
-from rich.console import Console
 from rich.table import Table
 
-from cli.common import guarded, parse_pairs, progress_bar, split_list
+from cli.common import guarded, make_app, out_console, parse_pairs, progress_bar, split_list
 from cli.data_objects import objects_app
 from cli.data_preview import preview
 from cli.options import Opt, Values, from_dataclasses
@@ -17,13 +16,7 @@ from oe_data.config import ConvertConfig
 from oe_data.convert import RunOptions
 from oe_data.layout import SUBSETS
 
-app = typer.Typer(
-    help="Turn language-annotated robot episodes (CALVIN, LeRobot) into open-ended multimodal instruction shards.",
-    no_args_is_help=True,
-    add_completion=False,
-    pretty_exceptions_enable=False,
-)
-out_console = Console()
+app = make_app("Turn language-annotated robot episodes (CALVIN, LeRobot) into open-ended multimodal instruction shards.")
 
 
 def _fractions(text: str, default: dict[str, float]) -> dict[str, float]:

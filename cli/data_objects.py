@@ -7,14 +7,9 @@ from typing import List, Optional
 
 import typer
 
-from cli.common import guarded, split_list
+from cli.common import guarded, make_app, split_list
 
-objects_app = typer.Typer(
-    help="Review the VOS object bank of a shard set: a contact sheet of its crops, and rejecting bad ones.",
-    no_args_is_help=True,
-    add_completion=False,
-    pretty_exceptions_enable=False,
-)
+objects_app = make_app("Review the VOS object bank of a shard set: a contact sheet of its crops, and rejecting bad ones.")
 
 
 @objects_app.command()

@@ -18,7 +18,7 @@ from typing import Callable, List, Optional
 import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-from cli.common import console, guarded
+from cli.common import console, guarded, make_app
 from cli.options import Opt, Values, from_dataclasses
 from oe_train.config import FAMILY_DEFAULTS, FamilyDefaults, TrainConfig
 
@@ -27,9 +27,8 @@ EPILOG = ("Other commands: 'oe-train plot RUN' (loss curves to PNG) and 'oe-trai
           "to JSON); see 'oe-train plot --help', 'oe-train eval --help'. Multi-GPU: 'accelerate launch -m cli.train "
           "SHARDS --out RUN' or 'torchrun --nproc-per-node N -m cli.train SHARDS --out RUN'.")
 
-train_app = typer.Typer(add_completion=False, pretty_exceptions_enable=False, no_args_is_help=True)
-tools_app = typer.Typer(add_completion=False, pretty_exceptions_enable=False, no_args_is_help=True,
-                        help="Inspect a training run.")
+train_app = make_app()
+tools_app = make_app("Inspect a training run.")
 
 
 def _family(what: Callable[[FamilyDefaults], str]) -> Callable[[object], str]:
