@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
-import subprocess
 import sys
 import tempfile
 import time
@@ -21,6 +20,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from benchmarks.fresh import run_fresh  # noqa: E402
 from oe_data import images  # noqa: E402
 from oe_data.config import ConvertConfig  # noqa: E402
 from oe_data.convert import RunOptions, convert_split  # noqa: E402
@@ -48,18 +48,13 @@ def convert_fps(split: CalvinSplit, n_frames: int, workers: int, tmp: Path) -> f
 
 
 def peak_rss_mb(src: Path, tmp: Path) -> float:
-    """Peak RSS of a whole conversion run in a fresh process (MB)."""
+    """Peak RSS (VmHWM, MB) of a whole conversion run in a fresh process."""
     out = tmp / "rss-out"
     shutil.rmtree(out, ignore_errors=True)
-    code = (
-        "import resource,sys; sys.path.insert(0, %r)\n"
-        "from oe_data.convert import convert_split; from oe_data.config import ConvertConfig\n"
-        "from oe_data.sources.calvin import CalvinSplit\n"
-        "convert_split(CalvinSplit(%r), __import__('pathlib').Path(%r), ConvertConfig(subsets=('lang','vdl','vgr'), shard_size=500))\n"
-        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)"
-    ) % (str(ROOT), str(src), str(out))
-    res = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True)
-    return int(res.stdout.strip().splitlines()[-1]) / 1024
+    body = ("from benchmarks.convert import CONFIG, CalvinSplit, convert_split\n"
+            "convert_split(CalvinSplit(%r), __import__('pathlib').Path(%r), CONFIG)\n"
+            "print(hwm())") % (str(src), str(out))
+    return int(run_fresh(body)[-1]) / 1024
 
 
 def main() -> None:

@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
-import subprocess
 import sys
 import tempfile
 import time
@@ -24,12 +23,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-import av  # noqa: E402
-from av.video.reformatter import VideoReformatter  # noqa: E402
-
-from benchmarks.lerobot_decode import fixture  # noqa: E402
+from benchmarks.fresh import run_fresh  # noqa: E402
+from benchmarks.lerobot_decode import fixture, video_floor_seconds  # noqa: E402
 from fixtures.generate_lerobot import generate  # noqa: E402
-from oe_data import images  # noqa: E402
 from oe_data.config import ConvertConfig  # noqa: E402
 from oe_data.convert import convert  # noqa: E402
 from oe_data.layout import SUBSETS  # noqa: E402
@@ -45,26 +41,15 @@ def convert_seconds(root: Path, out: Path) -> float:
 
 
 def floor_seconds(root: Path) -> float:
-    t = time.perf_counter()
-    for path in sorted((root / "videos").rglob("*.mp4")):
-        reformatter = VideoReformatter()
-        with av.open(str(path)) as container:
-            for frame in container.decode(container.streams.video[0]):
-                images.encode(reformatter.reformat(frame, format="rgb24").to_ndarray())
-    return time.perf_counter() - t
+    return video_floor_seconds(root, encode=True)
 
 
 def peak_rss_mb(root: Path, out: Path) -> float:
     """Peak RSS (VmHWM, MB) of a fresh process converting `root`."""
-    code = (
-        "import re, sys; sys.path.insert(0, %r)\n"
-        "from benchmarks.convert_lerobot import CONFIG, convert\n"
-        "convert(%r, %r, CONFIG)\n"
-        "print(int(re.search(r'VmHWM:\\s+(\\d+)', open('/proc/self/status').read()).group(1)))"
-    ) % (str(ROOT), str(root), str(out))
+    body = "from benchmarks.convert_lerobot import CONFIG, convert\nconvert(%r, %r, CONFIG)\nprint(hwm())" % (
+        str(root), str(out))
     shutil.rmtree(out, ignore_errors=True)
-    run = subprocess.run([sys.executable, "-W", "ignore", "-c", code], check=True, capture_output=True, text=True)
-    return int(run.stdout.split()[-1]) / 1024
+    return int(run_fresh(body)[-1]) / 1024
 
 
 def main() -> None:

@@ -33,7 +33,9 @@ import numpy as np  # noqa: E402
 import pyarrow.parquet as pq  # noqa: E402
 from PIL import Image  # noqa: E402
 
+from benchmarks.fresh import run_fresh  # noqa: E402
 from fixtures.generate_lerobot import LeRobotFixture, generate  # noqa: E402
+from oe_data import images  # noqa: E402
 from oe_data.sources.lerobot import LeRobotSource  # noqa: E402
 
 
@@ -54,13 +56,16 @@ def reader_seconds(root: Path) -> float:
     return time.perf_counter() - t
 
 
-def video_floor_seconds(root: Path) -> float:
+def video_floor_seconds(root: Path, encode: bool = False) -> float:
+    """PyAV decoding every frame of `root`'s mp4 files once to rgb24 arrays (and JPEG-encoding each with `encode`)."""
     t = time.perf_counter()
     for path in sorted((root / "videos").rglob("*.mp4")):
         reformatter = VideoReformatter()
         with av.open(str(path)) as container:
             for frame in container.decode(container.streams.video[0]):
-                reformatter.reformat(frame, format="rgb24").to_ndarray()
+                array = reformatter.reformat(frame, format="rgb24").to_ndarray()
+                if encode:
+                    images.encode(array)
     return time.perf_counter() - t
 
 
@@ -76,18 +81,12 @@ def image_floor_seconds(root: Path) -> float:
 
 
 def peak_rss_mb(root: Path) -> tuple[float, float]:
-    """(after open, after reading every frame) peak RSS of a fresh process, MB.
-
-    VmHWM, not ru_maxrss: on Linux ru_maxrss carries the parent's peak over fork and exec."""
-    code = (
-        "import re, sys; sys.path.insert(0, %r)\n"
-        "hwm = lambda: int(re.search(r'VmHWM:\\s+(\\d+)', open('/proc/self/status').read()).group(1))\n"
-        "from oe_data.sources.lerobot import LeRobotSource\n"
-        "src = LeRobotSource(%r); a = hwm()\n"
-        "n = sum(1 for _ in src.iter_frames(range(src.num_frames)))\n"
-        "print(a, hwm(), n)"
-    ) % (str(ROOT), str(root))
-    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True).stdout.split()
+    """(after open, after reading every frame) peak RSS (VmHWM) of a fresh process, MB."""
+    body = ("from oe_data.sources.lerobot import LeRobotSource\n"
+            "src = LeRobotSource(%r); a = hwm()\n"
+            "n = sum(1 for _ in src.iter_frames(range(src.num_frames)))\n"
+            "print(a, hwm(), n)") % str(root)
+    out = run_fresh(body)
     return int(out[0]) / 1024, int(out[1]) / 1024
 
 

@@ -1,4 +1,4 @@
-"""What every command line shares: one-line errors with exit code 2, progress bars, tables."""
+"""What every command line shares: the Typer app, one-line errors with exit code 2, progress bars, tables."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""`oe-data preview`: contact sheets of a shard set or of raw CALVIN annotations (registered in cli/data.py)."""
+"""`oe-data preview`: contact sheets of a shard set or of a source's raw annotations (registered in cli/data.py)."""
 
 from __future__ import annotations
 

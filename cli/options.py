@@ -1,5 +1,7 @@
-"""Typer options built from config dataclasses: name, type, default and help are read from the field, so that a
-default is stated once (in the library) and the command line follows it."""
+"""Typer options built from config dataclasses: name, type, default and help read from the field, defaults stated once.
+
+The library states each default; the command line follows it.
+"""
 
 from __future__ import annotations
 

@@ -1,5 +1,7 @@
-"""Images a suite shows: VOS object images for the one ObjectPool (frame crops or a user folder) and the hard
-level's image transforms."""
+"""Images a suite shows: VOS object images for the one ObjectPool and the hard level's image transforms.
+
+The object images are frame crops or a user folder.
+"""
 
 from __future__ import annotations
 

@@ -1,5 +1,7 @@
-"""Hard VOS images: each object rendered alone in calvin_env (scenes A/B/C), from new viewpoints, under new light,
-cut out by pybullet's segmentation mask and put on a new background: no training or evaluation frame holds them."""
+"""Hard VOS images: each object rendered alone in calvin_env from new viewpoints and light, on a new background.
+
+Scenes A/B/C, cut out by pybullet's segmentation mask: no training or evaluation frame holds them.
+"""
 
 from __future__ import annotations
 

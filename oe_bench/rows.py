@@ -1,5 +1,7 @@
-"""One chain in one subset: the suite row builders of lang, vos, oif and vdl (each calls its subset's instruction);
-VGR's goal chain is oe_bench.goal_images."""
+"""One chain in one subset: the suite row builders of lang, vos, oif and vdl, each calling its subset's instruction.
+
+VGR's goal chain is oe_bench.goal_images.
+"""
 
 from __future__ import annotations
 

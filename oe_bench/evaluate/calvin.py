@@ -1,5 +1,7 @@
-"""The real CALVIN simulator (calvin_env, imported lazily): built from the dataset's merged_config as CALVIN's
-evaluation builds it, with calvin_env's task oracle, behind the rollout's env interface."""
+"""The real CALVIN simulator (calvin_env, imported lazily) and its task oracle, behind the rollout's env interface.
+
+Built from the dataset's merged_config as CALVIN's evaluation builds it.
+"""
 
 from __future__ import annotations
 

@@ -1,5 +1,7 @@
-"""What gets rolled out: an OE-CALVIN suite's sequences (images decoded), or a CALVIN split's annotated windows
-with their recorded actions (for the replay policy), selected by type, sequence range and limit."""
+"""What gets rolled out: a suite's sequences or a CALVIN split's annotated windows, chosen by subset, range and limit.
+
+A suite's instruction images are decoded; a split's windows carry their recorded actions (for the replay policy).
+"""
 
 from __future__ import annotations
 

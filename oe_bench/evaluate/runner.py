@@ -1,5 +1,8 @@
-"""Runs an evaluation: one env per worker (in-process, a process pool or Ray actors), a policy served apart when it
-is a model, results streamed to a resumable log and merged in sequence order, a time estimate before the run."""
+"""Runs an evaluation: rollouts on one env per worker, results streamed to a resumable log, then the report.
+
+Workers run in-process, in a process pool or as Ray actors; a model policy is served apart; results are merged in
+sequence order; a time estimate comes before the run.
+"""
 
 from __future__ import annotations
 

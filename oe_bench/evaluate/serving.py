@@ -1,5 +1,7 @@
-"""A model policy served apart from the envs, over the oe-vla policy protocol: loaded once (on a GPU when there is
-one), batching the act calls of every env worker; in a local process or in a Ray actor."""
+"""A model policy served apart from the envs over the oe-vla policy protocol, batching every env worker's act calls.
+
+Loaded once (on a GPU when there is one), in a local process or in a Ray actor.
+"""
 
 from __future__ import annotations
 

@@ -1,5 +1,7 @@
-"""The one object pool: images of each object (crops of a shard set's bank, a suite's crops, renders or user
-images), drawn with the caller's generator. Conversion VOS, suite VOS and training draw through it."""
+"""The one object pool: images of each object, drawn with the caller's generator (conversion VOS, suite VOS, training).
+
+Its images are the crops of a shard set's bank, a suite's crops, renders or user images.
+"""
 
 from __future__ import annotations
 

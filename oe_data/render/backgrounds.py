@@ -1,5 +1,8 @@
-"""Backgrounds for rendered text (plain: solid colours; hard: paper, boards, gradients, noise, textures; held out:
-kraft, graph paper, cork, denim, concrete, blueprint, bokeh) and WCAG colour maths."""
+"""Backgrounds for rendered text (plain, hard and held-out styles) and WCAG colour maths.
+
+plain: solid colours; hard: paper, boards, gradients, noise, textures; held out: kraft, graph paper, cork, denim,
+concrete, blueprint, bokeh.
+"""
 
 from __future__ import annotations
 
