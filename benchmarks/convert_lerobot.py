@@ -24,7 +24,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from benchmarks.fresh import run_fresh  # noqa: E402
-from benchmarks.lerobot_decode import fixture, video_floor_seconds  # noqa: E402
+from benchmarks.lerobot_decode import add_dataset_options, fixture, video_floor_seconds  # noqa: E402
 from fixtures.generate_lerobot import generate  # noqa: E402
 from oe_data.config import ConvertConfig  # noqa: E402
 from oe_data.convert import convert  # noqa: E402
@@ -54,10 +54,7 @@ def peak_rss_mb(root: Path, out: Path) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--episodes", type=int, default=12)
-    ap.add_argument("--length", type=int, default=65, help="frames per episode")
-    ap.add_argument("--size", type=int, default=128, help="camera width in pixels")
-    ap.add_argument("--repeat", type=int, default=3, help="interleaved repetitions; the best of each is kept")
+    add_dataset_options(ap)
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="oe-lerobot-convert-"))
     try:

@@ -39,6 +39,14 @@ from oe_data import images  # noqa: E402
 from oe_data.sources.lerobot import LeRobotSource  # noqa: E402
 
 
+def add_dataset_options(ap: argparse.ArgumentParser) -> None:
+    """The generated dataset's size and the repetitions, as both LeRobot benchmarks take them."""
+    ap.add_argument("--episodes", type=int, default=12)
+    ap.add_argument("--length", type=int, default=65, help="frames per episode")
+    ap.add_argument("--size", type=int, default=128, help="camera width in pixels")
+    ap.add_argument("--repeat", type=int, default=3, help="interleaved repetitions; the best of each is kept")
+
+
 def fixture(layout: str, episodes: int, length: int, size: int) -> LeRobotFixture:
     tasks = ("pick up the red block", "open the drawer", "push the switch")
     return LeRobotFixture(
@@ -103,10 +111,7 @@ def lerobot_fps(python: str, root: Path) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--episodes", type=int, default=12)
-    ap.add_argument("--length", type=int, default=65, help="frames per episode")
-    ap.add_argument("--size", type=int, default=128, help="camera width in pixels")
-    ap.add_argument("--repeat", type=int, default=3, help="interleaved repetitions; the best of each is kept")
+    add_dataset_options(ap)
     ap.add_argument("--lerobot-python", help="an interpreter with lerobot installed: also time LeRobot's own loader")
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="oe-lerobot-bench-"))
