@@ -16,7 +16,8 @@ from oe_data.config import ConvertConfig
 from oe_data.convert import RunOptions
 from oe_data.layout import SUBSETS
 
-app = make_app("Turn language-annotated robot episodes (CALVIN, LeRobot) into open-ended multimodal instruction shards.")
+app = make_app("Turn language-annotated robot episodes (CALVIN, LeRobot) into open-ended multimodal instruction "
+               "shards.")
 
 
 def _fractions(text: str, default: dict[str, float]) -> dict[str, float]:

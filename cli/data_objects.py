@@ -9,7 +9,8 @@ import typer
 
 from cli.common import guarded, make_app, split_list
 
-objects_app = make_app("Review the VOS object bank of a shard set: a contact sheet of its crops, and rejecting bad ones.")
+objects_app = make_app("Review the VOS object bank of a shard set: a contact sheet of its crops, and rejecting bad "
+                       "ones.")
 
 
 @objects_app.command()

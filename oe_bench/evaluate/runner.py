@@ -153,9 +153,10 @@ def run_evaluation(sequences: Sequence[SequenceSpec], subsets: Sequence[str], en
                     r = SequenceResult.from_dict(d)
                     done[r.key] = r
                     steps += r.env_steps
-                    lengths[r.subset].append(r.completed)
-                    emit("sequence", {"subset": r.subset, "done": len(lengths[r.subset]), "total": totals[r.subset],
-                                      "lh": chain_rates(lengths[r.subset]), "avg_len": average_length(lengths[r.subset]),
+                    so_far = lengths[r.subset]
+                    so_far.append(r.completed)
+                    emit("sequence", {"subset": r.subset, "done": len(so_far), "total": totals[r.subset],
+                                      "lh": chain_rates(so_far), "avg_len": average_length(so_far),
                                       "result": d})
     wall = time.perf_counter() - started
     timing.update({"wall_s": wall, "env_steps": steps, "steps_per_s": steps / wall if wall > 0 and steps else None})
