@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
-import subprocess
 import sys
 import tempfile
 import time
@@ -29,6 +28,7 @@ sys.path.insert(0, str(ROOT))
 import av  # noqa: E402
 from av.video.reformatter import VideoReformatter  # noqa: E402
 
+from benchmarks.fresh import run_fresh  # noqa: E402
 from benchmarks.lerobot_decode import fixture  # noqa: E402
 from fixtures.generate_lerobot import generate  # noqa: E402
 from oe_data import images  # noqa: E402
@@ -67,15 +67,10 @@ def read_seconds(out: Path) -> float:
 
 def peak_rss_mb(root: Path, out: Path) -> float:
     """Peak RSS (VmHWM, MB) of a fresh process converting `root`."""
-    code = (
-        "import re, sys; sys.path.insert(0, %r)\n"
-        "from benchmarks.lerobot_convert import CONFIG, convert\n"
-        "convert(%r, %r, CONFIG)\n"
-        "print(int(re.search(r'VmHWM:\\s+(\\d+)', open('/proc/self/status').read()).group(1)))"
-    ) % (str(ROOT), str(root), str(out))
+    body = "from benchmarks.lerobot_convert import CONFIG, convert\nconvert(%r, %r, CONFIG)\nprint(hwm())" % (
+        str(root), str(out))
     shutil.rmtree(out, ignore_errors=True)
-    run = subprocess.run([sys.executable, "-W", "ignore", "-c", code], check=True, capture_output=True, text=True)
-    return int(run.stdout.split()[-1]) / 1024
+    return int(run_fresh(body)[-1]) / 1024
 
 
 def measure(root: Path, tmp: Path, frames: int, repeat: int) -> dict:

@@ -13,15 +13,13 @@ from typing import Optional
 import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-from cli.common import console, guarded
+from cli.common import console, guarded, split_list
 from cli.options import Opt, Values, from_dataclasses
 from oe_bench.evaluate.runner import EvalConfig, RunOptions
 
 
 def _subsets(text: Optional[str]) -> Optional[tuple[str, ...]]:
-    if not text:
-        return None
-    return tuple(t.strip() for t in text.split(",") if t.strip())
+    return split_list(text or "") or None  # None: every subset of the suite
 
 
 def _lh(rates) -> str:
@@ -47,7 +45,7 @@ class _Bars:
         elif event == "estimate":
             console.print(f"estimate: {data['text']}")
         elif event == "sequence":
-            t = data["type"]
+            t = data["subset"]
             self.bar.update(self.tasks[t], completed=data["done"], description=self._label(t, data["lh"]))
         elif event == "done":
             self.bar.stop()
@@ -62,8 +60,8 @@ EVAL_OPTIONS = {
     "suite": Opt(argument=True, type=Path),
     "policy": Opt(flags=("--policy",)),
     "out": Opt(flags=("--out", "-o"), type=Path),
-    # EvalConfig.types: the subsets to evaluate (--types is its deprecated name, hidden).
-    "types": Opt(flags=("--subsets",), type=Optional[str], parse=lambda text, _: _subsets(text)),
+    # --types is the deprecated name of --subsets (hidden, for old scripts).
+    "subsets": Opt(flags=("--subsets",), type=Optional[str], parse=lambda text, _: _subsets(text)),
     "render_every_step": Opt(flags=("--render-every-step",)),
     "dataset": Opt(type=Optional[Path]),
     "serve_policy": Opt(flags=("--serve-policy/--no-serve-policy",)),
@@ -80,7 +78,7 @@ def eval_command(values: Values = None,
     from oe_bench.evaluate.runner import evaluate
 
     def go():
-        extra = {"types": _subsets(deprecated_types)} if deprecated_types is not None else {}  # the deprecated name
+        extra = {"subsets": _subsets(deprecated_types)} if deprecated_types is not None else {}  # the deprecated name
         config = values.build(EvalConfig, run=values.build(RunOptions), **extra)
         bars = _Bars()
         try:

@@ -1,4 +1,4 @@
-"""What every command line shares: one-line errors with exit code 2, progress bars, tables."""
+"""What every command line shares: the Typer app, one-line errors with exit code 2, progress bars, tables."""
 
 from __future__ import annotations
 
@@ -15,7 +15,14 @@ from cli.failures import is_data_failure, one_line
 from oe_data.errors import ConfigError, OEWarning
 from oe_data.pairs import parse_pairs  # noqa: F401  (cli.data parses --fraction with it)
 
-console = Console(stderr=True)
+console = Console(stderr=True)  # progress, warnings and errors
+out_console = Console()  # tables and results (stdout)
+
+
+def make_app(help: str | None = None) -> typer.Typer:
+    """A Typer app as every oe-vla command line makes it: help when run bare, no shell completion, plain errors."""
+    options = {"help": help} if help is not None else {}  # unset, Typer takes the help from the command
+    return typer.Typer(no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False, **options)
 
 
 def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:

@@ -110,7 +110,7 @@ class ConvertConfig:
         """What needs a look-up (detector names, the vocabulary file): called before any output exists. The detector's
         weights are checked with the source (oe_data.convert.unavailable)."""
         from oe_data.detect.registry import DETECTORS, OPEN_VOCABULARY
-        from oe_data.instructions.phrases import read_vocabulary_file
+        from oe_data.subsets.phrases import read_vocabulary_file
 
         if self.detector not in DETECTORS:
             raise ConfigError(f"unknown detector '{self.detector}'; choose --detector from {', '.join(DETECTORS)}")

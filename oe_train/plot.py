@@ -5,8 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from oe_data.errors import ConfigError
+import oe_train.checkpoint as checkpoint
 from oe_data.shards.files import atomic
-from oe_train import checkpoint
 
 
 def plain_ticks(axis) -> None:

@@ -23,7 +23,7 @@ from oe_data.config import ConvertConfig
 from oe_data.detect.base import Detection, Detector, FrameContext
 from oe_data.detect.registry import OPEN_VOCABULARY, make_detector
 from oe_data.errors import ShardError
-from oe_data.instructions.phrases import Vocabulary, load_vocabulary
+from oe_data.subsets.phrases import Vocabulary, load_vocabulary
 from oe_data.objects.extract import extract_vocabulary
 from oe_data.objects import filters
 from oe_data.objects.filters import PoolConfig
@@ -104,10 +104,11 @@ def bank_camera(split) -> str:
 def bank_vocabulary(split, config: ConvertConfig) -> Vocabulary:
     """The objects VOS detects and matches: the source's vocabulary extended by --vocabulary; for a source without
     one, the --vocabulary file alone, else the phrases extracted from the source's window texts."""
+    aliases = getattr(split, "vocabulary_aliases", None)  # the source's names for its objects ("sliding door")
     if split.vocabulary is not None:
-        return load_vocabulary(config.vocabulary, split.vocabulary)
+        return load_vocabulary(config.vocabulary, split.vocabulary, aliases)
     if config.vocabulary is not None:
-        return load_vocabulary(config.vocabulary, {})
+        return load_vocabulary(config.vocabulary, {}, aliases)
     return Vocabulary(extract_vocabulary(w.text for w in split.windows))
 
 
@@ -244,8 +245,6 @@ def copy_bank(source: Path, out: Path) -> dict[str, dict]:
 
 # -- reading ----------------------------------------------------------------------------------------
 
-
-ObjectBank = ObjectPool  # the name oe_train.data imports; one class: oe_data.objects.pool.ObjectPool
 
 
 def read_objects(path: Path) -> pa.Table:

@@ -1,5 +1,7 @@
-"""The one object pool: images of each object (crops of a shard set's bank, a suite's crops, renders or user
-images), drawn with the caller's generator. Conversion VOS, suite VOS and training draw through it."""
+"""The one object pool: images of each object, drawn with the caller's generator (conversion VOS, suite VOS, training).
+
+Its images are the crops of a shard set's bank, a suite's crops, renders or user images.
+"""
 
 from __future__ import annotations
 
@@ -11,7 +13,7 @@ from typing import Any, Protocol
 import numpy as np
 import pyarrow as pa
 
-from oe_data.instructions.phrases import Vocabulary, load_vocabulary
+from oe_data.subsets.phrases import Vocabulary, load_vocabulary
 
 USABLE = ("ok", "flagged")  # draw order of statuses; "rejected" items are never drawn
 
@@ -95,8 +97,6 @@ class ObjectPool:
         if not pool:
             raise LookupError(f"the object pool has no usable image of '{obj}'")
         return pool[int(rng.integers(len(pool)))]
-
-    draw_crop = draw  # the name oe_train.data calls
 
     def crop_of(self, image: bytes):
         """The item whose PNG is `image` (any status), or None when the image is none of this pool's."""
