@@ -32,7 +32,7 @@ from fixtures.generate_lerobot import generate  # noqa: E402
 from oe_data import images  # noqa: E402
 from oe_data.config import ConvertConfig  # noqa: E402
 from oe_data.convert import convert  # noqa: E402
-from oe_data.layout import SUBSETS  # noqa: E402
+from oe_data.config import SUBSETS  # noqa: E402
 
 CONFIG = ConvertConfig(subsets=("lang", "vdl", "vgr"), fractions={s: 1.0 for s in SUBSETS}, segment_length=32)
 

@@ -37,7 +37,7 @@ def main() -> None:
 
     from oe_data.config import ConvertConfig
     from oe_data.convert import convert
-    from oe_data.layout import SUBSETS
+    from oe_data.config import SUBSETS
     from oe_train import model as models
     from oe_train.action_tokenizer import ActionTokenizer
     from oe_train.config import TrainConfig

@@ -15,7 +15,7 @@ from cli.data_preview import preview
 from cli.options import Opt, Values, from_dataclasses
 from oe_data.config import ConvertConfig
 from oe_data.convert import RunOptions
-from oe_data.layout import SUBSETS
+from oe_data.config import SUBSETS
 
 app = typer.Typer(
     help="Turn language-annotated robot episodes (CALVIN, LeRobot) into open-ended multimodal instruction shards.",

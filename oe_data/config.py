@@ -9,8 +9,9 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from oe_data.errors import ConfigError, OEWarning
-from oe_data.layout import SUBSETS
 from oe_data.subsets import registry
+
+SUBSETS = registry.names()  # the built-in subsets, in the canonical order
 
 IMAGE_CODECS = ("jpeg", "png")
 FORMATS = ("arrow", "mcap", "both")

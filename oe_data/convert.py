@@ -13,7 +13,7 @@ from typing import Callable
 
 import numpy as np
 
-from oe_data import layout, outdir
+from oe_data import layout, on_error, outdir
 from oe_data.environment import environment
 from oe_data.outdir import remove_own_temporaries
 from oe_data.config import ConvertConfig
@@ -23,8 +23,8 @@ from oe_data.job import JobSpec, is_complete, run_job
 from oe_data.plan import Plan, make_plan
 from oe_data.progress import listening
 from oe_data.resources import check_resources, prepare_resources
-from oe_data.shards.files import write_json
-from oe_data.shards.manifest import build_manifest, load_manifest
+from oe_data.shards.manifest import load_manifest
+from oe_data.shards.writer import ShardSetWriter
 from oe_data.sources.protocol import Source
 from oe_data.sources.registry import SourceRef, open_source
 
@@ -42,9 +42,12 @@ class RunOptions:
     resume: bool = False  # continue an interrupted conversion in the output folder (finished jobs are kept)
     # GPUs reserved for the object-bank detector task on Ray (open-vocabulary detectors); 0 runs it on a CPU.
     detector_gpus: float = 0.0
+    # What a frame that cannot be read, or a sample whose builder finds bad data, does: fail (stop with its one-line
+    # error) or skip (leave it and every sample referencing it out, listed in the manifest's skipped_items).
+    on_error: str = "fail"
 
 
-def make_jobs(split: Source, plan: Plan, out: Path, config: ConvertConfig) -> list[JobSpec]:
+def make_jobs(split: Source, plan: Plan, out: Path, config: ConvertConfig, mode: str = "fail") -> list[JobSpec]:
     """Cut the needed frames into shard_size runs; each sample goes to the job holding its start frame."""
     frames = plan.frames
     chunks = [frames[i : i + config.shard_size] for i in range(0, len(frames), config.shard_size)]
@@ -54,7 +57,7 @@ def make_jobs(split: Source, plan: Plan, out: Path, config: ConvertConfig) -> li
         per_job[int(np.searchsorted(firsts, item.start, side="right")) - 1].append(item)
     ref = SourceRef.of(split)
     return [
-        JobSpec(i, ref, str(out), config, chunk, tuple(items))
+        JobSpec(i, ref, str(out), config, chunk, tuple(items), mode)
         for i, (chunk, items) in enumerate(zip(chunks, per_job))
     ]
 
@@ -122,7 +125,7 @@ def convert_split(
 def _run_jobs(split, plan: Plan, out: Path, config: ConvertConfig, run: RunOptions, identity: dict,
               progress: Progress, executor, not_built: dict[str, str]) -> dict:
     """Run the jobs not yet complete, then write the manifest (the commit point); returns it."""
-    jobs = make_jobs(split, plan, out, config)
+    jobs = make_jobs(split, plan, out, config, run.on_error)
     progress("plan", split.name, 0, len(plan.frames))
     pending = [job for job in jobs if not (run.resume and is_complete(job))]
     opened = make_executor(run.executor, run.workers, run.ray_address) if executor is None else nullcontext(executor)
@@ -148,9 +151,20 @@ def _run_jobs(split, plan: Plan, out: Path, config: ConvertConfig, run: RunOptio
             progress("frames", split.name, rest, len(plan.frames))
 
     records = [json.loads((out / layout.job_record(j.index)).read_text()) for j in jobs]
-    manifest = build_manifest(split, plan, config, identity, records, resource_files, not_built)
-    write_json(out / layout.MANIFEST, manifest)  # the commit point
-    return manifest
+    on_error.drop_referencing(out, records)
+    return ShardSetWriter(out).finalize(
+        records, source=split.metadata(), config=config.to_dict(), identity=identity, resource_files=resource_files,
+        plan={"windows": len(split.windows), "vgr_candidates": plan.vgr_candidates, "frames_needed": int(len(plan.frames))},
+        not_built=not_built, oif=_oif_styles(config), skipped=on_error.section(run.on_error, records))
+
+
+def _oif_styles(config: ConvertConfig) -> dict | None:
+    """The fonts and backgrounds OIF draws from, as installed on the driver (imported late: Matplotlib)."""
+    if "oif" not in config.subsets:
+        return None
+    from oe_data.subsets.oif import describe_styles
+
+    return describe_styles(config)
 
 
 def convert(
@@ -163,6 +177,7 @@ def convert(
     """Convert a source (found through the registry): a split (shard set at `out`) or a root (one per split under `out`)."""
     src, out = Path(src), Path(out)
     config.validate()  # every option is checked before anything is read or created
+    on_error.check_mode(run.on_error, config.formats)
     if out.exists() and not out.is_dir():
         raise ConfigError("--out exists and is a file; give a folder (new or empty) for the shard set", out)
     opened = open_source(src, cameras=config.cameras)

@@ -3,26 +3,27 @@
 from __future__ import annotations
 
 import json
-import zlib
 from collections import Counter, defaultdict
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import pyarrow as pa
 
-from oe_data import images, layout
+from oe_data import layout, on_error
 from oe_data.config import ConvertConfig
-from oe_data.subsets import registry
-from oe_data.subsets.base import BuildContext, PlanItem
+from oe_data.errors import OEError
+from oe_data.on_error import readable_frames
 from oe_data.plan import sample_rng
 from oe_data.progress import frames_done
-from oe_data.records import tally_provenance
+from oe_data.records import Frame, tally_provenance
 from oe_data.resources import load_resources
-from oe_data.schema import SAMPLES, crc_column, frames_schema
-from oe_data.shards.files import file_entry, sha256, write_json, write_table
+from oe_data.schema import frame_to_row, frames_schema
+from oe_data.shards.files import sha256
+from oe_data.shards.writer import ShardSetWriter
 from oe_data.sources.protocol import Source
 from oe_data.sources.registry import SourceRef
+from oe_data.subsets import registry
+from oe_data.subsets.base import BuildContext, PlanItem
 from oe_data.stats import RunningStats
 
 
@@ -34,6 +35,7 @@ class JobSpec:
     config: ConvertConfig
     frames: np.ndarray  # sorted int64 ids of the frames this job reads (compact when pickled to workers)
     items: tuple[PlanItem, ...]  # samples whose window starts inside this job's frames
+    on_error: str = "fail"  # fail | skip (on_error.py)
 
 
 def is_complete(spec: JobSpec) -> bool:
@@ -52,83 +54,77 @@ def is_complete(spec: JobSpec) -> bool:
     return True
 
 
-def read_frame_rows(source: Source, frames: np.ndarray, config: ConvertConfig, job: int = -1) -> dict[str, list]:
-    """Stream the frames once (source.iter_frames) and encode each image once; vectors stay numpy arrays."""
+def read_frame_rows(source: Source, frames: np.ndarray, config: ConvertConfig, job: int = -1, on_error: str = "fail",
+                    skipped: list[dict] | None = None) -> dict[str, list]:
+    """Stream the frames once (source.iter_frames) and encode each image once (schema.frame_to_row), per column.
+
+    With on_error "skip" a frame the source cannot read is left out and listed in `skipped` (on_error.py)."""
     columns: dict[str, list] = defaultdict(list)
     cameras = [c.name for c in source.cameras]
     vectors = [v.name for v in source.vectors]
-    for fid, arrays in source.iter_frames(frames, (*cameras, *vectors)):
+    for fid, arrays in readable_frames(source, frames, (*cameras, *vectors), on_error, [] if skipped is None else skipped):
         frames_done(job)
-        columns["frame_index"].append(fid)
-        columns["episode"].append(source.episode_of(fid).index)
-        columns["scene"].append(source.scene_of(fid))
-        for key in cameras:
-            encoded = images.encode(arrays[key], config.image_codec, config.jpeg_quality)
-            columns[key].append(encoded)
-            columns[crc_column(key)].append(zlib.crc32(encoded))
-        for key in vectors:
-            columns[key].append(arrays[key])
+        frame = Frame(fid, source.episode_of(fid).index, source.scene_of(fid),
+                      {c: arrays[c] for c in cameras}, {v: arrays[v] for v in vectors})
+        for key, value in frame_to_row(frame, config.image_codec, config.jpeg_quality).items():
+            columns[key].append(value)
     return columns
 
 
-def frames_table(columns: dict[str, list], schema: pa.Schema) -> pa.Table:
-    arrays = []
-    for field in schema:
-        values = columns[field.name]
-        if pa.types.is_fixed_size_list(field.type):
-            stacked = np.stack(values).astype(np.float64, copy=False)
-            arrays.append(pa.FixedSizeListArray.from_arrays(pa.array(stacked.ravel()), stacked.shape[1]))
+def build_samples(spec: JobSpec, ctx: BuildContext, skipped: list[dict]) -> tuple[dict[str, list], Counter]:
+    """The job's samples per subset, and per subset how many builders made none (degenerate windows).
+
+    A builder's data error (OEError) fails the conversion, or with on_error "skip" is listed in `skipped`."""
+    samples: dict[str, list] = defaultdict(list)
+    degenerate: Counter = Counter()
+    for item in spec.items:
+        try:
+            sample = registry.get(item.subset).build(item, sample_rng(spec.config.seed, item), ctx)
+        except OEError as exc:
+            if spec.on_error != "skip":
+                raise
+            skipped.append(on_error.item("sample", item.sample_id, exc))
+            continue
+        if sample is None:
+            degenerate[item.subset] += 1
         else:
-            arrays.append(pa.array(values, type=field.type))
-    return pa.Table.from_arrays(arrays, schema=schema)
+            samples[item.subset].append(sample)
+    return samples, degenerate
 
 
 def run_job(spec: JobSpec) -> dict:
     """Run one job and write its record; returns the record (files, counts, stats partials)."""
-    out = Path(spec.out)
     config = spec.config
     source = spec.source.open()
-    columns = read_frame_rows(source, spec.frames, config, spec.index)
-    stats = {}
-    for vector in source.vectors:
-        stats[vector.name] = RunningStats(vector.dim)
-        stats[vector.name].add(np.stack(columns[vector.name]).astype(np.float64, copy=False))
+    skipped: list[dict] = []
+    columns = read_frame_rows(source, spec.frames, config, spec.index, spec.on_error, skipped)
+    stats = {v.name: RunningStats(v.dim) for v in source.vectors}
+    for name, running in stats.items():
+        if columns[name]:
+            running.add(np.stack(columns[name]).astype(np.float64, copy=False))
+    samples, degenerate = build_samples(spec, BuildContext(options=config, resources=load_resources(Path(spec.out), config)),
+                                        skipped)
 
-    ctx = BuildContext(options=config, resources=load_resources(out, config))
-    samples = defaultdict(list)
-    skipped: Counter = Counter()
-    for item in spec.items:
-        sample = registry.get(item.subset).build(item, sample_rng(config.seed, item), ctx)
-        if sample is None:
-            skipped[item.subset] += 1
-        else:
-            samples[item.subset].append(sample)
-
-    files = {}
+    writer = ShardSetWriter(spec.out)
     if "arrow" in config.formats:
-        rel = layout.frame_part(spec.index)
-        files[rel] = write_table(out / rel, frames_table(columns, frames_schema(source.cameras, source.vectors)))
+        writer.frames(spec.index, columns, frames_schema(source.cameras, source.vectors))
         for subset in config.subsets:
-            rel = layout.sample_part(subset, spec.index)
-            rows = [s.to_arrow() for s in samples[subset]]
-            files[rel] = write_table(out / rel, pa.Table.from_pylist(rows, schema=SAMPLES))
+            writer.samples(subset, spec.index, samples[subset])
     if "mcap" in config.formats:
-        from oe_data.shards.mcap_writer import write_mcap
-
-        rel = layout.mcap_part(spec.index)
-        path = out / rel
-        write_mcap(path, columns, [s for subset in config.subsets for s in samples[subset]], config, source)
-        files[rel] = file_entry(path, len(spec.frames))
-
-    counts = {subset: dict(sorted(Counter(s.task or "" for s in samples[subset]).items())) for subset in config.subsets}
+        writer.mcap(spec.index, columns, [s for subset in config.subsets for s in samples[subset]], source,
+                    config.image_codec, config.digest())
+    ids = columns["frame_index"] or [int(spec.frames[0]), int(spec.frames[-1])]  # a job whose every frame was skipped
     record = {
         "job": spec.index,
-        "frames": {"count": len(spec.frames), "first": int(spec.frames[0]), "last": int(spec.frames[-1])},
-        "files": files,
-        "counts": counts,
-        "skipped": {s: skipped[s] for s in config.subsets},
+        "frames": {"count": len(columns["frame_index"]), "first": int(ids[0]), "last": int(ids[-1])},
+        "files": writer.files,
+        "counts": {s: dict(sorted(Counter(x.task or "" for x in samples[s]).items())) for s in config.subsets},
+        "skipped": {s: degenerate[s] for s in config.subsets},
         "drawn": {s: drawn for s in config.subsets if (drawn := tally_provenance(samples[s]))},
         "stats": {key: value.to_partial() for key, value in stats.items()},
     }
-    write_json(out / layout.job_record(spec.index), record)
-    return record
+    if spec.on_error == "skip":  # what on_error.drop_referencing needs to drop samples after every job has run
+        record["skipped_items"] = skipped
+        record["provenance"] = {s: {x.sample_id: [list(p) for p in x.provenance] for x in samples[s]}
+                                for s in config.subsets}
+    return writer.record(spec.index, record)

@@ -14,10 +14,6 @@ SAMPLES_DIR = "samples"
 OBJECTS_DIR = "objects"
 MCAP_DIR = "mcap"
 
-from oe_data.subsets.registry import MODULES as _SUBSET_MODULES  # noqa: E402
-
-SUBSETS = tuple(_SUBSET_MODULES)  # the built-in subsets, in the canonical order (oe_data.subsets.registry)
-
 
 def frame_part(job: int) -> str:
     return f"{FRAMES_DIR}/part-{job:05d}.arrow"

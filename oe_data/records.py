@@ -32,9 +32,6 @@ class Segment:
         if sum(v is not None for v in (self.text, self.image, self.frame)) != 1:
             raise ValueError("a segment sets exactly one of text, image, frame")
 
-    def to_arrow(self) -> dict:
-        return {"text": self.text, "image": self.image, "frame": self.frame}
-
 
 @dataclass(frozen=True)
 class Sample:
@@ -53,16 +50,25 @@ class Sample:
         """Frame indices the instruction references (VDL demo frames, VGR goal)."""
         return [s.frame for s in self.instruction if s.frame is not None]
 
-    def to_arrow(self) -> dict:
-        return {
-            "sample_id": self.sample_id,
-            "subset": self.subset,
-            "task": self.task,
-            "source_text": self.source_text,
-            "start_frame": self.start_frame,
-            "end_frame": self.end_frame,
-            "instruction": [s.to_arrow() for s in self.instruction],
-        }
+
+
+@dataclass(frozen=True)
+class Crop:
+    """One object crop of the object bank (objects/part-*.arrow): a PNG crop and where it came from."""
+
+    crop_id: str
+    object: str
+    frame_index: int
+    scene: str
+    box: tuple[float, float, float, float]  # x0, y0, x1, y1 of the detected (unpadded) box, static-image pixels
+    image: bytes  # PNG of the padded crop
+    detector: str
+    score: float
+    status: str  # ok | flagged | rejected
+
+    @property
+    def provenance(self) -> dict:
+        return {"source": "frame", "scene": self.scene, "frame": self.frame_index, "crop_id": self.crop_id}
 
 
 @dataclass
@@ -92,9 +98,14 @@ class Frame:
 
 def tally_provenance(samples: list[Sample]) -> dict[str, dict[str, int]]:
     """Per provenance key, how many samples drew each value (values as strings, sorted)."""
+    return tally_pairs(s.provenance for s in samples)
+
+
+def tally_pairs(provenances) -> dict[str, dict[str, int]]:
+    """tally_provenance over bare provenances (each an iterable of (key, value) pairs)."""
     tally: dict[str, dict[str, int]] = {}
-    for sample in samples:
-        for key, value in sample.provenance:
+    for provenance in provenances:
+        for key, value in provenance:
             counts = tally.setdefault(key, {})
             counts[str(value)] = counts.get(str(value), 0) + 1
     return {k: dict(sorted(v.items())) for k, v in sorted(tally.items())}

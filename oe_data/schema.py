@@ -1,10 +1,21 @@
-"""Arrow schemas of every table: the writer and the reader both import them from here."""
+"""The shard format in one place: the Arrow schema of every table and the symmetric row codecs of its records.
+
+Every writer turns records into rows with `*_to_row` and every reader turns rows back with `*_from_row`, so the
+two directions cannot drift: frames (records.Frame <-> one frames row, images encoded, with their crc32), samples
+(records.Sample and its records.Segment instruction <-> one samples row) and object crops (records.Crop <-> one
+objects row). Paths and constants are in layout.py, the manifest in shards/manifest.py.
+"""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import zlib
+from collections.abc import Iterable, Sequence
 
+import numpy as np
 import pyarrow as pa
+
+from oe_data import images
+from oe_data.records import Crop, Frame, Sample, Segment
 
 # One instruction segment sets exactly one of text / image (encoded bytes) / frame (a frame_index
 # into frames/, used by VDL and VGR so that frames are never copied).
@@ -16,6 +27,9 @@ SEGMENT = pa.struct(
     ]
 )
 
+
+class CorruptImage(ValueError):
+    """A stored image that fails its crc32 or does not decode (readers add where it is)."""
 
 
 def crc_column(camera: str) -> str:
@@ -68,3 +82,105 @@ OBJECTS = pa.schema(
         pa.field("status", pa.string(), nullable=False),  # ok | flagged | rejected
     ]
 )
+
+
+# -- frames -------------------------------------------------------------------------------------------------------
+
+def frame_to_row(frame: Frame, codec: str, quality: int) -> dict:
+    """One frames row: each camera's image encoded once, its crc32, the vectors as given (numpy arrays)."""
+    row: dict = {"frame_index": int(frame.frame_index), "episode": int(frame.episode), "scene": frame.scene}
+    encoded = {name: images.encode(image, codec, quality) for name, image in frame.images.items()}
+    row.update(encoded)
+    row.update({crc_column(name): zlib.crc32(data) for name, data in encoded.items()})
+    row.update(frame.vectors)
+    return row
+
+
+def check_image(row: dict, camera: str) -> bytes:
+    """A row's encoded image of `camera`, checked against its crc32; CorruptImage when it does not match."""
+    data = row[camera]
+    if zlib.crc32(data) != row[crc_column(camera)]:
+        raise CorruptImage(f"{camera} of frame {row['frame_index']} does not match its checksum (corrupt)")
+    return data
+
+
+def decode_image(data: bytes, camera: str, frame_index: int) -> np.ndarray:
+    """An encoded image as (h, w, 3) uint8; CorruptImage when it does not decode."""
+    try:
+        return images.decode(data)
+    except ValueError:
+        raise CorruptImage(f"{camera} of frame {frame_index} does not decode") from None
+
+
+def frame_from_row(row: dict, cameras: Sequence[str], vectors: Sequence[str]) -> Frame:
+    """The Frame of a frames row: every image checked against its crc32 and decoded; vectors as float64 arrays."""
+    return Frame(
+        frame_index=row["frame_index"],
+        episode=row["episode"],
+        scene=row["scene"],
+        images={c: decode_image(check_image(row, c), c, row["frame_index"]) for c in cameras},
+        vectors={v: np.asarray(row[v], dtype=np.float64) for v in vectors},
+    )
+
+
+def frames_table(columns: dict[str, list], schema: pa.Schema) -> pa.Table:
+    """The frames table of column lists (frame_to_row's values, appended per column); vectors stacked once."""
+    arrays = []
+    for field in schema:
+        values = columns[field.name]
+        if pa.types.is_fixed_size_list(field.type):
+            dim = field.type.list_size
+            stacked = np.stack(values).astype(np.float64, copy=False) if values else np.zeros((0, dim))
+            arrays.append(pa.FixedSizeListArray.from_arrays(pa.array(stacked.ravel(), pa.float64()), dim))
+        else:
+            arrays.append(pa.array(values, type=field.type))
+    return pa.Table.from_arrays(arrays, schema=schema)
+
+
+# -- samples ------------------------------------------------------------------------------------------------------
+
+def segment_to_row(segment: Segment) -> dict:
+    return {"text": segment.text, "image": segment.image, "frame": segment.frame}
+
+
+def segment_from_row(row: dict) -> Segment:
+    return Segment(text=row["text"], image=row["image"], frame=row["frame"])
+
+
+def sample_to_row(sample: Sample) -> dict:
+    """One samples row (provenance is tallied into the manifest, never stored in the table)."""
+    return {
+        "sample_id": sample.sample_id,
+        "subset": sample.subset,
+        "task": sample.task,
+        "source_text": sample.source_text,
+        "start_frame": sample.start_frame,
+        "end_frame": sample.end_frame,
+        "instruction": [segment_to_row(s) for s in sample.instruction],
+    }
+
+
+def sample_from_row(row: dict) -> Sample:
+    return Sample(row["sample_id"], row["subset"], row["task"], row["source_text"], row["start_frame"],
+                  row["end_frame"], tuple(segment_from_row(s) for s in row["instruction"]))
+
+
+def samples_table(samples: Iterable[Sample]) -> pa.Table:
+    return pa.Table.from_pylist([sample_to_row(s) for s in samples], schema=SAMPLES)
+
+
+# -- object crops -------------------------------------------------------------------------------------------------
+
+def crop_to_row(crop: Crop) -> dict:
+    return {"crop_id": crop.crop_id, "object": crop.object, "frame_index": crop.frame_index, "scene": crop.scene,
+            "box": list(crop.box), "image": crop.image, "detector": crop.detector, "score": crop.score,
+            "status": crop.status}
+
+
+def crop_from_row(row: dict) -> Crop:
+    return Crop(row["crop_id"], row["object"], row["frame_index"], row["scene"], tuple(row["box"]), row["image"],
+                row["detector"], row["score"], row["status"])
+
+
+def crops_table(crops: Iterable[Crop]) -> pa.Table:
+    return pa.Table.from_pylist([crop_to_row(c) for c in crops], schema=OBJECTS)

@@ -19,7 +19,7 @@ from oe_bench.evaluate.runner import EvalConfig
 from oe_bench.evaluate.runner import RunOptions as EvalRunOptions
 from oe_data.config import ConvertConfig
 from oe_data.convert import RunOptions
-from oe_data.layout import SUBSETS
+from oe_data.config import SUBSETS
 from oe_train.config import TrainConfig
 
 # types / deprecated_types: the hidden, deprecated name --types of --subsets

@@ -18,7 +18,7 @@ from fixtures.generate_lerobot import LeRobotFixture, generate  # noqa: E402
 from oe_data import images  # noqa: E402
 from oe_data.config import ConvertConfig  # noqa: E402
 from oe_data.convert import RunOptions, convert  # noqa: E402
-from oe_data.layout import SUBSETS  # noqa: E402
+from oe_data.config import SUBSETS  # noqa: E402
 from oe_data.shards.mcap_reader import read_mcap  # noqa: E402
 from oe_data.shards.reader import ShardSet  # noqa: E402
 from oe_data.sources.registry import open_source  # noqa: E402

@@ -155,15 +155,15 @@ def test_same_input_same_bytes(calvin_root, tmp_path):
         digests.append([(e["path"], e["sha256"]) for e in manifest["shards"]["mcap"]])
     assert digests[0] == digests[1] and digests[0]
     cols, samples, _, _ = _synthetic()
-    write_mcap(tmp_path / "x.mcap", cols, samples, config, CALVIN)
-    write_mcap(tmp_path / "y.mcap", cols, samples, config, CALVIN)
+    write_mcap(tmp_path / "x.mcap", cols, samples, CALVIN, config.image_codec, config.digest())
+    write_mcap(tmp_path / "y.mcap", cols, samples, CALVIN, config.image_codec, config.digest())
     assert (tmp_path / "x.mcap").read_bytes() == (tmp_path / "y.mcap").read_bytes()
 
 
 def test_instruction_pictures_round_trip(tmp_path):
     cols, samples, red, blue = _synthetic()
     path = tmp_path / "mcap" / "part-00000.mcap"
-    write_mcap(path, cols, samples, ConvertConfig(format="mcap"), CALVIN)
+    write_mcap(path, cols, samples, CALVIN, "jpeg", ConvertConfig(format="mcap").digest())
     assert not list(path.parent.glob("*.tmp"))
     rec = read_mcap(path, CALVIN_META)
     assert rec.samples == sorted(samples, key=lambda s: s.start_frame)
@@ -185,7 +185,7 @@ def test_instruction_pictures_round_trip(tmp_path):
     assert topic == "/instruction/image/1" and pic.format == "png" and t == frame_time(10)
     assert images.decode(pic.data)[0, 0].tolist() == [0, 0, 255]
     assert pics["vdl-0000001#1"][1].data == cols["rgb_static"][1] and pics["vdl-0000001#1"][1].format == "jpeg"
-    write_mcap(path, cols, samples[:1], ConvertConfig(format="mcap"), CALVIN)  # rewriting replaces the file
+    write_mcap(path, cols, samples[:1], CALVIN, "jpeg", ConvertConfig(format="mcap").digest())  # rewriting replaces the file
     assert [s.sample_id for s in read_mcap(path, CALVIN_META).samples] == ["vdl-0000001"]
 
 
@@ -197,7 +197,7 @@ def test_bad_files_are_one_line_shard_errors(tmp_path):
         read_mcap(tmp_path / "junk.mcap")
     assert "\n" not in str(err.value) and "junk.mcap" in str(err.value)
     cols, samples, _, _ = _synthetic()
-    write_mcap(tmp_path / "ok.mcap", cols, samples, ConvertConfig(format="mcap"), CALVIN)
+    write_mcap(tmp_path / "ok.mcap", cols, samples, CALVIN, "jpeg", ConvertConfig(format="mcap").digest())
     data = (tmp_path / "ok.mcap").read_bytes()
     (tmp_path / "cut.mcap").write_bytes(data[: len(data) // 2])
     with pytest.raises(ShardError, match="cut.mcap"):

@@ -17,7 +17,7 @@ from oe_data.objects import filters
 from oe_data.objects.pool import ObjectPool
 from oe_data.objects.bank import Crop, build_bank, load_bank, read_objects, sample_frames, scene_frames
 from oe_data.objects.filters import PoolConfig
-from oe_data.schema import OBJECTS
+from oe_data.schema import OBJECTS, crop_from_row
 from oe_data.shards.files import sha256
 from oe_data.sources.calvin import scene as calvin_scene
 from oe_data.sources.calvin import CalvinSplit
@@ -56,7 +56,7 @@ def bank_dir(split, tmp_path_factory):
 @pytest.fixture(scope="module")
 def crops(bank_dir):
     out, _ = bank_dir
-    return [Crop.from_row(r) for r in read_objects(out / layout.objects_part(0)).to_pylist()]
+    return [crop_from_row(r) for r in read_objects(out / layout.objects_part(0)).to_pylist()]
 
 
 def test_table_and_provenance(bank_dir, crops, split):

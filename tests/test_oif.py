@@ -19,7 +19,7 @@ from oe_data.subsets.base import BuildContext, PlanItem
 from oe_data.records import Window
 from oe_data.render import TextRenderer, TextStyleConfig, backgrounds
 from oe_data.render.fonts import HELD_OUT_HANDWRITING, PLAIN_FAMILIES, TRAINING_HANDWRITING
-from oe_data.schema import SAMPLES
+from oe_data.schema import SAMPLES, sample_to_row
 
 WINDOW = Window(index=42, start=100, end=164, task="open_drawer", text="pull the handle to open the drawer", episode=1, scene="D")
 
@@ -53,7 +53,7 @@ def test_sample_fields_and_segments():
     # The PNG is lossless: it decodes to exactly what the plain renderer draws with the same RNG.
     expected = TextRenderer(TextStyleConfig(style="plain")).render(WINDOW.text, np.random.default_rng(0))
     assert np.array_equal(decode(image.image), expected.image)
-    pa.Table.from_pylist([sample.to_arrow()], schema=SAMPLES)  # fits the samples schema
+    pa.Table.from_pylist([sample_to_row(sample)], schema=SAMPLES)  # fits the samples schema
 
 
 def test_same_seed_gives_identical_bytes():

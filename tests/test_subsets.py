@@ -16,6 +16,7 @@ from oe_bench.rows import build_sequence, row_builder
 from oe_bench.sequences import eval_sequences
 from oe_bench.suite import SUBSETS as SUITE_SUBSETS
 from oe_data import images, layout
+from oe_data.config import SUBSETS as config_SUBSETS
 from oe_data.config import ConvertConfig
 from oe_data.convert import convert
 from oe_data.plan import make_plan, sample_rng
@@ -32,7 +33,7 @@ FIXTURE = Path(__file__).resolve().parents[1] / "fixtures" / "calvin_tiny"
 def converted(tmp_path_factory):
     """The fixture's validation split converted with every subset (its resources are what builders load)."""
     out = tmp_path_factory.mktemp("subsets") / "val"
-    config = ConvertConfig(fractions={s: 1.0 for s in layout.SUBSETS}, segment_length=16)
+    config = ConvertConfig(fractions={s: 1.0 for s in config_SUBSETS}, segment_length=16)
     convert(FIXTURE / "validation", out, config)
     return out, config, open_calvin(FIXTURE / "validation")["validation"]
 
@@ -119,8 +120,8 @@ def test_the_canonical_order_is_the_registrys_everywhere():
     from oe_bench.evaluate.report import display
     from oe_bench.show import image_height
 
-    assert layout.SUBSETS == names() == ("lang", "vos", "oif", "vdl", "vgr")
-    assert SUITE_SUBSETS == registry.with_suite_rows() == layout.SUBSETS
+    assert config_SUBSETS == names() == ("lang", "vos", "oif", "vdl", "vgr")
+    assert SUITE_SUBSETS == registry.with_suite_rows() == config_SUBSETS
     assert ConvertConfig(subsets=("vgr", "lang")).subsets == ("lang", "vgr")
     assert BuildConfig(subsets=("vgr", "vdl", "lang")).subsets == ("lang", "vdl", "vgr")
     assert [display(s) for s in names()] == ["Lang", "VOS", "OIF", "VDL", "VGR"]

@@ -21,7 +21,8 @@ from oe_data.instructions.phrases import load_vocabulary
 from oe_data.objects import filters
 from oe_data.objects.filters import PoolConfig
 from oe_data.objects.pool import ObjectPool
-from oe_data.schema import OBJECTS
+from oe_data.records import Crop  # noqa: F401 - re-exported: the record lives with the others
+from oe_data.schema import OBJECTS, crops_table  # noqa: F401
 from oe_data.shards.files import read_table, write_table
 from oe_data.sources.calvin import scene as calvin_scene
 
@@ -29,35 +30,6 @@ STATUSES = ("ok", "flagged", "rejected")
 FRAME_KEYS = ("rgb_static", "scene_obs", "robot_obs")
 DEPTH_KEY = "depth_static"
 Progress = Callable[[str, str, int, int], None]
-
-
-@dataclass(frozen=True)
-class Crop:
-    """One row of objects/part-*.arrow: a PNG crop and where it came from."""
-
-    crop_id: str
-    object: str
-    frame_index: int
-    scene: str
-    box: tuple[float, float, float, float]  # x0, y0, x1, y1 of the detected (unpadded) box, static-image pixels
-    image: bytes  # PNG of the padded crop
-    detector: str
-    score: float
-    status: str  # ok | flagged | rejected
-
-    def to_row(self) -> dict:
-        return {"crop_id": self.crop_id, "object": self.object, "frame_index": self.frame_index, "scene": self.scene,
-                "box": list(self.box), "image": self.image, "detector": self.detector, "score": self.score,
-                "status": self.status}
-
-    @property
-    def provenance(self) -> dict:
-        return {"source": "frame", "scene": self.scene, "frame": self.frame_index, "crop_id": self.crop_id}
-
-    @classmethod
-    def from_row(cls, row: dict) -> "Crop":
-        return cls(row["crop_id"], row["object"], row["frame_index"], row["scene"], tuple(row["box"]), row["image"],
-                   row["detector"], row["score"], row["status"])
 
 
 def crop_id(obj: str, frame: int, k: int = 0) -> str:
@@ -191,10 +163,6 @@ def build_crops(split, config: ConvertConfig, detector: Detector | None = None, 
     order = {o: n for n, o in enumerate(objects)}
     crops.sort(key=lambda c: (order.get(c.object, len(order)), c.object, c.scene, c.frame_index, c.crop_id))
     return crops, filtered
-
-
-def crops_table(crops: Iterable[Crop]) -> pa.Table:
-    return pa.Table.from_pylist([c.to_row() for c in crops], schema=OBJECTS)
 
 
 def build_bank(split, out: Path, config: ConvertConfig, progress: Progress | None = None,

@@ -47,9 +47,9 @@ class ObjectPool:
     @classmethod
     def from_table(cls, table: pa.Table, vocabulary: Vocabulary | None = None) -> "ObjectPool":
         """The pool of an objects/ table (oe_data.schema.OBJECTS)."""
-        from oe_data.objects.bank import Crop
+        from oe_data.schema import crop_from_row
 
-        return cls((Crop.from_row(r) for r in table.to_pylist()), vocabulary)
+        return cls((crop_from_row(r) for r in table.to_pylist()), vocabulary)
 
     @classmethod
     def from_shards(cls, root: str | Path, vocabulary: Vocabulary | None = None) -> "ObjectPool":

@@ -14,6 +14,7 @@ from PIL import Image, ImageDraw
 from oe_data import images, layout
 from oe_data.errors import ConfigError, ShardError
 from oe_data.objects.bank import STATUSES, Crop, read_objects
+from oe_data.schema import crop_from_row
 from oe_data.render.sheet import font, save_png
 from oe_data.shards.files import write_json, write_table
 from oe_data.shards.manifest import load_manifest
@@ -35,7 +36,7 @@ def read_crops(root: str | Path) -> list[Crop]:
     """Every crop of a shard set's object bank, in stored order."""
     root = Path(root)
     _, entries = _object_entries(root)
-    return [Crop.from_row(r) for e in entries for r in read_objects(root / e["path"]).to_pylist()]
+    return [crop_from_row(r) for e in entries for r in read_objects(root / e["path"]).to_pylist()]
 
 
 # -- contact sheet ----------------------------------------------------------------------------------

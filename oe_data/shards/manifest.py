@@ -9,9 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from oe_data import __version__, layout
-from oe_data.config import ConvertConfig
 from oe_data.errors import ShardError
-from oe_data.plan import Plan
 from oe_data.stats import merge
 
 CONVENTIONS = {
@@ -21,12 +19,18 @@ CONVENTIONS = {
 }
 
 
-def build_manifest(split, plan: Plan, config: ConvertConfig, identity: dict, records: list[dict], resource_files: dict,
-                   not_built: dict[str, str] | None = None) -> dict:
-    """The manifest of a finished conversion: the source's own description (`split.metadata()`), config, shards, counts."""
-    shards: dict = {"frames": [], "samples": {s: [] for s in config.subsets}, "objects": [], "mcap": []}
-    tasks: dict[str, Counter] = {s: Counter() for s in config.subsets}
-    skipped: Counter = Counter()
+def build_manifest(source: dict, config: dict, plan: dict, identity: dict, records: list[dict], resource_files: dict,
+                   not_built: dict[str, str] | None = None, oif: dict | None = None, skipped: dict | None = None) -> dict:
+    """The manifest of a finished conversion, from plain data only.
+
+    `source` is the source's `metadata()`, `config` the config's `to_dict()`, `plan` the plan summary (windows,
+    vgr_candidates, frames_needed), `records` the jobs' completion records, `resource_files` the objects/ entries,
+    `oif` the OIF styles drawn from (when OIF was built), `skipped` the --on-error skip section (see on_error.py).
+    """
+    subsets = list(config["subsets"])
+    shards: dict = {"frames": [], "samples": {s: [] for s in subsets}, "objects": [], "mcap": []}
+    tasks: dict[str, Counter] = {s: Counter() for s in subsets}
+    degenerate: Counter = Counter()
     drawn: dict[str, dict[str, Counter]] = {}
     for record in records:
         for rel, entry in record["files"].items():
@@ -40,7 +44,7 @@ def build_manifest(split, plan: Plan, config: ConvertConfig, identity: dict, rec
                 shards["mcap"].append(entry)
         for subset, counts in record["counts"].items():
             tasks[subset].update(counts)
-        skipped.update(record["skipped"])
+        degenerate.update(record["skipped"])
         for subset, keys in record.get("drawn", {}).items():
             for key, values in keys.items():
                 drawn.setdefault(subset, {}).setdefault(key, Counter()).update(values)
@@ -51,33 +55,25 @@ def build_manifest(split, plan: Plan, config: ConvertConfig, identity: dict, rec
         "format_version": layout.FORMAT_VERSION,
         "tool": {"name": "oe-vla", "version": __version__},
         "identity": identity,
-        "source": split.metadata(),
-        "config": config.to_dict(),
+        "source": source,
+        "config": config,
         "conventions": CONVENTIONS,
-        "plan": {"windows": len(split.windows), "vgr_candidates": plan.vgr_candidates, "frames_needed": int(len(plan.frames))},
+        "plan": plan,
         "shards": shards,
         "counts": {
             "frames": int(sum(r["frames"]["count"] for r in records)),
-            "samples": {s: int(sum(tasks[s].values())) for s in config.subsets},
-            "tasks": {s: dict(sorted(tasks[s].items())) for s in config.subsets},
-            "skipped": {s: int(skipped[s]) for s in config.subsets},
+            "samples": {s: int(sum(tasks[s].values())) for s in subsets},
+            "tasks": {s: dict(sorted(tasks[s].items())) for s in subsets},
+            "skipped": {s: int(degenerate[s]) for s in subsets},
             # What the samples drew, from each sample's provenance (e.g. OIF style, font, background).
             "drawn": {s: {k: dict(sorted(v.items())) for k, v in sorted(keys.items())} for s, keys in sorted(drawn.items())},
         },
         # Subsets asked for that this source cannot make (e.g. VOS without a scene model or detector), and why.
         **({"not_built": dict(not_built)} if not_built else {}),
-        **_oif_section(config),
+        **({"oif": oif} if oif is not None else {}),
+        **(skipped or {}),
         "stats": _finite_stats(records),
     }
-
-
-def _oif_section(config: ConvertConfig) -> dict:
-    """The fonts and backgrounds OIF draws from, as installed on the driver (imported late: Matplotlib)."""
-    if "oif" not in config.subsets:
-        return {}
-    from oe_data.subsets.oif import describe_styles
-
-    return {"oif": describe_styles(config)}
 
 
 def _finite_stats(records: list[dict]) -> dict:

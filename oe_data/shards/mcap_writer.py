@@ -40,7 +40,6 @@ from mcap.writer import CompressionType, Writer
 from mcap_protobuf.schema import register_schema
 
 from oe_data import __version__, images, layout
-from oe_data.config import ConvertConfig
 from oe_data.records import Sample
 from oe_data.shards.files import atomic
 
@@ -214,11 +213,13 @@ def _max_pictures(samples: list[Sample]) -> int:
     return max((sum(s.text is None for s in sample.instruction) for sample in samples), default=0)
 
 
-def write_mcap(path: Path, columns: dict[str, list], samples: list[Sample], config: ConvertConfig, source) -> None:
+def write_mcap(path: Path, columns: dict[str, list], samples: list[Sample], source, image_codec: str,
+               config_digest: str) -> None:
     """Write one job's recording atomically at `path` (temporary name, fsync, rename).
 
-    `source` gives the camera and vector specs, the fps and the optional scene model (a Source, or any object
-    with those members)."""
+    `columns` are the job's frames columns (schema.frames_table's input); `source` gives the camera and vector specs,
+    the fps and the optional scene model (a Source, or any object with those members); `config_digest` identifies
+    the conversion config in the recording's metadata."""
     frame_ids = [int(f) for f in columns["frame_index"]]
     frame_images = dict(zip(frame_ids, columns[source.cameras[0].name]))
     with atomic(path) as tmp, open(tmp, "wb") as stream:
@@ -239,7 +240,7 @@ def write_mcap(path: Path, columns: dict[str, list], samples: list[Sample], conf
             channels[topic] = writer.register_channel(topic, MessageEncoding.Protobuf, image_schema)
 
         stream_order = heapq.merge(
-            _frame_messages(columns, config.image_codec, source),
+            _frame_messages(columns, image_codec, source),
             _instruction_messages(samples, frame_images, source.fps),
             key=lambda m: (m[0], m[1]),
         )
@@ -251,12 +252,12 @@ def write_mcap(path: Path, columns: dict[str, list], samples: list[Sample], conf
                 "format_version": str(layout.MCAP_FORMAT_VERSION),
                 "tool_version": __version__,
                 "fps": f"{source.fps or DEFAULT_FPS:g}",
-                "image_codec": config.image_codec,
+                "image_codec": image_codec,
                 "frames": str(len(frame_ids)),
                 "first_frame": str(frame_ids[0]) if frame_ids else "",
                 "last_frame": str(frame_ids[-1]) if frame_ids else "",
                 "samples": str(len(samples)),
-                "config_digest": config.digest(),
+                "config_digest": config_digest,
             },
         )
         writer.finish()

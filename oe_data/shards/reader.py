@@ -4,8 +4,8 @@ The frames table's columns follow the source's cameras and vectors as the manife
 
 from __future__ import annotations
 
+import contextlib
 import functools
-import zlib
 from functools import cached_property
 from pathlib import Path
 
@@ -14,8 +14,9 @@ import pyarrow as pa
 
 from oe_data import images
 from oe_data.errors import ShardError
-from oe_data.records import Frame, Sample, Segment
-from oe_data.schema import OBJECTS, SAMPLES, crc_column, frames_schema
+from oe_data.records import Frame, Sample
+from oe_data.schema import OBJECTS, SAMPLES, CorruptImage, check_image, crc_column, frame_from_row, frames_schema, \
+    sample_from_row
 from oe_data.shards.files import read_table
 from oe_data.shards.manifest import load_manifest
 from oe_data.sources.protocol import CameraSpec, VectorSpec, camera_specs, vector_specs
@@ -36,12 +37,6 @@ def open_part(root: Path, entry: dict, schema: pa.Schema) -> pa.Table:
     if not table.schema.equals(schema):
         raise ShardError("schema differs from this oe-vla's (modified, or written by another version)", path)
     return table
-
-
-def sample_from_row(row: dict) -> Sample:
-    segments = tuple(Segment(text=s["text"], image=s["image"], frame=s["frame"]) for s in row["instruction"])
-    return Sample(row["sample_id"], row["subset"], row["task"], row["source_text"], row["start_frame"],
-                  row["end_frame"], segments)
 
 
 class ShardSet:
@@ -167,10 +162,19 @@ class ShardSet:
         names = columns or table.column_names
         out = {name: table.column(name)[row].as_py() for name in names}
         for key in self.camera_names:
-            if key in out and zlib.crc32(out[key]) != self._crc_column(part, key)[row]:
-                raise ShardError(f"{key} of frame {frame_index} does not match its checksum (corrupt); "
-                                 "run `oe-data verify` and reconvert", self._part_path(frame_index), frame_index)
+            if key in out:
+                with self._corrupt(frame_index):
+                    check_image({**out, crc_column(key): int(self._crc_column(part, key)[row])}, key)
         return out
+
+    @contextlib.contextmanager
+    def _corrupt(self, frame_index: int):
+        """A CorruptImage of a frame as a ShardError naming its part."""
+        try:
+            yield
+        except CorruptImage as exc:
+            raise ShardError(f"{exc}; run `oe-data verify` and reconvert", self._part_path(frame_index),
+                             frame_index) from None
 
     def _read_crc_column(self, part: int, key: str) -> np.ndarray:
         return self._frame_parts[part].column(crc_column(key)).to_numpy()
@@ -178,22 +182,9 @@ class ShardSet:
     def _part_path(self, frame_index: int) -> Path:
         return self.root / self.manifest["shards"]["frames"][self._position(frame_index)[0]]["path"]
 
-    def _decode(self, data: bytes, frame_index: int, key: str) -> np.ndarray:
-        try:
-            return images.decode(data)
-        except ValueError:
-            raise ShardError(f"{key} of frame {frame_index} does not decode", self._part_path(frame_index),
-                             frame_index) from None
-
     def frame(self, frame_index: int) -> Frame:
-        r = self.frame_row(frame_index)
-        return Frame(
-            frame_index=r["frame_index"],
-            episode=r["episode"],
-            scene=r["scene"],
-            images={name: self._decode(r[name], frame_index, name) for name in self.camera_names},
-            vectors={v.name: np.asarray(r[v.name]) for v in self.vector_specs},
-        )
+        with self._corrupt(frame_index):
+            return frame_from_row(self.frame_row(frame_index), self.camera_names, [v.name for v in self.vector_specs])
 
     def frames(self, frame_indices) -> list[Frame]:
         return [self.frame(int(i)) for i in frame_indices]
