@@ -70,7 +70,12 @@ def convert(
     manifests = guarded(go, debug)
     for name, m in manifests.items():
         counts = ", ".join(f"{s} {n}" for s, n in m["counts"]["samples"].items())
-        typer.echo(f"{name}: {m['counts']['frames']} frames, samples: {counts} -> {Path(out) / name if len(manifests) > 1 else out}")
+        where = Path(out) / name if len(manifests) > 1 else Path(out)
+        typer.echo(f"{name}: {m['counts']['frames']} frames, samples: {counts} -> {where}")
+        if "skipped_items_count" in m:  # --on-error skip
+            n = m["skipped_items_count"]
+            typer.echo(f"{name}: skipped {n['total']} items ({n['frame']} frames, {n['sample']} samples); "
+                       f"listed in {where / 'manifest.json'} skipped_items")
 
 
 @app.command()

@@ -15,7 +15,7 @@ import pyarrow as pa
 from oe_bench.sequences import SEQUENCE_LENGTH
 from oe_data.errors import OEError
 from oe_data.records import Segment
-from oe_data.schema import SEGMENT
+from oe_data.schema import SEGMENT, segment_from_row, segment_to_row
 from oe_data.shards.files import atomic, file_entry, sha256, write_json
 from oe_data.subsets import registry
 
@@ -82,7 +82,7 @@ class Subtask:
         return {
             "task": self.task,
             "source_text": self.source_text,
-            "instruction": [s.to_arrow() for s in self.instruction],
+            "instruction": [segment_to_row(s) for s in self.instruction],
             "provenance": json.dumps(self.provenance, sort_keys=True),
             "goal_robot_obs": None if self.goal_robot_obs is None else [float(v) for v in self.goal_robot_obs],
             "goal_scene_obs": None if self.goal_scene_obs is None else [float(v) for v in self.goal_scene_obs],
@@ -90,7 +90,7 @@ class Subtask:
 
     @classmethod
     def from_arrow(cls, row: dict) -> Subtask:
-        segments = tuple(Segment(text=s["text"], image=s["image"], frame=s["frame"]) for s in row["instruction"])
+        segments = tuple(segment_from_row(s) for s in row["instruction"])
         goal = [None if row.get(k) is None else np.asarray(row[k], dtype=np.float64)
                 for k in ("goal_robot_obs", "goal_scene_obs")]
         return cls(row["task"], row["source_text"], segments, json.loads(row["provenance"]), *goal)

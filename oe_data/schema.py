@@ -96,11 +96,10 @@ def frame_to_row(frame: Frame, codec: str, quality: int) -> dict:
     return row
 
 
-def check_image(row: dict, camera: str) -> bytes:
-    """A row's encoded image of `camera`, checked against its crc32; CorruptImage when it does not match."""
-    data = row[camera]
-    if zlib.crc32(data) != row[crc_column(camera)]:
-        raise CorruptImage(f"{camera} of frame {row['frame_index']} does not match its checksum (corrupt)")
+def check_image(data: bytes, crc: int, camera: str, frame_index: int) -> bytes:
+    """An encoded image checked against its stored crc32; CorruptImage when it does not match."""
+    if zlib.crc32(data) != crc:
+        raise CorruptImage(f"{camera} of frame {frame_index} does not match its checksum (corrupt)")
     return data
 
 
@@ -118,7 +117,8 @@ def frame_from_row(row: dict, cameras: Sequence[str], vectors: Sequence[str]) ->
         frame_index=row["frame_index"],
         episode=row["episode"],
         scene=row["scene"],
-        images={c: decode_image(check_image(row, c), c, row["frame_index"]) for c in cameras},
+        images={c: decode_image(check_image(row[c], row[crc_column(c)], c, row["frame_index"]), c, row["frame_index"])
+                for c in cameras},
         vectors={v: np.asarray(row[v], dtype=np.float64) for v in vectors},
     )
 

@@ -164,7 +164,7 @@ class ShardSet:
         for key in self.camera_names:
             if key in out:
                 with self._corrupt(frame_index):
-                    check_image({**out, crc_column(key): int(self._crc_column(part, key)[row])}, key)
+                    check_image(out[key], int(self._crc_column(part, key)[row]), key, frame_index)
         return out
 
     @contextlib.contextmanager
