@@ -183,8 +183,11 @@ class ShardSet:
         return self.root / self.manifest["shards"]["frames"][self._position(frame_index)[0]]["path"]
 
     def frame(self, frame_index: int) -> Frame:
+        """One frame decoded (schema.frame_from_row: each image checked against its crc32, then decoded)."""
+        table, row = self._locate(frame_index)
+        stored = {name: table.column(name)[row].as_py() for name in table.column_names}
         with self._corrupt(frame_index):
-            return frame_from_row(self.frame_row(frame_index), self.camera_names, [v.name for v in self.vector_specs])
+            return frame_from_row(stored, self.camera_names, [v.name for v in self.vector_specs])
 
     def frames(self, frame_indices) -> list[Frame]:
         return [self.frame(int(i)) for i in frame_indices]
