@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -10,7 +9,7 @@ import numpy as np
 
 from oe_data import images
 from oe_data.errors import ShardError
-from oe_data.schema import crc_column
+from oe_data.schema import CorruptImage, check_image, crc_column
 from oe_data.shards.files import sha256
 from oe_data.shards.reader import ShardSet
 
@@ -58,9 +57,22 @@ def _check_image_crcs(table, path: Path, cameras: list[str]) -> None:
     for key in cameras:
         stored = table.column(crc_column(key)).to_numpy()
         for row, data in enumerate(table.column(key).combine_chunks().to_pylist()):
-            if zlib.crc32(data) != stored[row]:
-                raise ShardError(f"{key} of frame {frames[row]} does not match its checksum (corrupt)", path,
-                                 int(frames[row]))
+            try:
+                check_image(data, int(stored[row]), key, int(frames[row]))
+            except CorruptImage as exc:
+                raise ShardError(str(exc), path, int(frames[row])) from None
+
+
+def _check_skipped(manifest: dict, ids: np.ndarray, where: Path) -> None:
+    """With --on-error skip: no listed frame has a row, and the exact counts cover the (bounded) list."""
+    items = manifest.get("skipped_items", [])
+    frames = np.array([i["id"] for i in items if i["what"] == "frame"], dtype=np.int64)
+    present = frames[np.isin(frames, ids)]
+    if len(present):
+        raise ShardError(f"frame {present[0]} is listed as skipped but has a frames row", where)
+    count = manifest.get("skipped_items_count", {"total": len(items)})
+    if count["total"] < len(items):
+        raise ShardError(f"lists {len(items)} skipped items, its count says {count['total']}", where)
 
 
 def _mcap_contents(ds: ShardSet):
@@ -100,6 +112,7 @@ def verify(root: str | Path, images_to_decode: int = 32, seed: int = 0) -> Verif
     if len(ids) and np.any(np.diff(ids) <= 0):
         raise ShardError("frame indices are not strictly increasing across parts", frames_where)
     report.frames = len(ids)
+    _check_skipped(ds.manifest, ids, ds.root / "manifest.json")
     for subset, subset_samples in samples.items():
         where = ds.root / "samples" / subset if arrow else frames_where
         expected = ds.manifest["counts"]["samples"].get(subset, 0)

@@ -7,12 +7,11 @@ import shutil
 from pathlib import Path
 
 import numpy as np
-import pyarrow as pa
 import pytest
 
 from oe_data.config import ConvertConfig
 from oe_data.convert import RunOptions, convert
-from oe_data.errors import ConfigError, SourceError
+from oe_data.errors import ConfigError, ShardError, SourceError
 from oe_data.plan import make_plan
 from oe_data.records import Sample, Segment
 from oe_data.shards import open as open_shards
@@ -82,6 +81,11 @@ def test_skip_leaves_the_frame_and_every_sample_referencing_it_out(corrupt, tmp_
     # the same run again (two workers) gives the same bytes
     convert(root, tmp_path / "b", CONFIG, RunOptions(workers=2, on_error="skip"))
     assert snapshot(tmp_path / "a") == snapshot(tmp_path / "b")
+
+    manifest["skipped_items"][0]["id"] = frame + 1  # a list that names a frame the set holds is caught
+    (tmp_path / "b" / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(ShardError, match=f"frame {frame + 1} is listed as skipped but has a frames row"):
+        verify(tmp_path / "b")
 
 
 def _fussy(item, rng, ctx) -> Sample:
