@@ -24,6 +24,7 @@ from oe_data.objects.pool import ObjectPool
 from oe_data.records import Crop  # noqa: F401 - re-exported: the record lives with the others
 from oe_data.schema import OBJECTS, crops_table  # noqa: F401
 from oe_data.shards.files import read_table, write_table
+from oe_data.shards.writer import ShardSetWriter
 from oe_data.sources.calvin import scene as calvin_scene
 
 STATUSES = ("ok", "flagged", "rejected")
@@ -170,7 +171,7 @@ def build_bank(split, out: Path, config: ConvertConfig, progress: Progress | Non
     """Driver side: detect, crop and filter, write objects/part-00000.arrow; returns {rel_path: shard entry}."""
     crops, filtered = build_crops(split, config, detector, cfg, progress)
     rel = layout.objects_part(0)
-    entry = write_table(Path(out) / rel, crops_table(crops))
+    entry = ShardSetWriter(out).objects(crops)
     entry["objects"] = dict(sorted(Counter(c.object for c in crops).items()))
     entry["filtered"] = dict(sorted(filtered.items()))
     entry["settings"] = {"detector": config.detector, **asdict(cfg)}  # how the bank was made

@@ -10,7 +10,7 @@ import pyarrow as pa
 from oe_data import layout
 from oe_data.errors import ShardError
 from oe_data.records import Sample
-from oe_data.schema import SAMPLES, frames_table, samples_table
+from oe_data.schema import SAMPLES, crops_table, frames_table, samples_table
 from oe_data.shards.files import file_entry, write_json, write_table, write_text
 from oe_data.shards.manifest import build_manifest
 
@@ -45,6 +45,10 @@ class ShardSetWriter:
         if not table.schema.equals(SAMPLES):
             raise ShardError("a samples part must have the samples schema", self.root / layout.sample_part(subset, job))
         return self._table(layout.sample_part(subset, job), table)
+
+    def objects(self, crops, job: int = 0) -> dict:
+        """The object bank's part (records.Crop rows; one part, written before the jobs)."""
+        return self._table(layout.objects_part(job), crops_table(crops))
 
     def mcap(self, job: int, columns: dict[str, list], samples: list[Sample], source, image_codec: str,
              config_digest: str) -> dict:
