@@ -26,6 +26,7 @@ MAX_LISTED = 1000  # skipped items listed in the manifest; the counts stay exact
 
 
 def check_mode(mode: str, formats: Sequence[str]) -> None:
+    """ConfigError for an unknown mode, or skip with MCAP output."""
     if mode not in MODES:
         raise ConfigError(f"unknown --on-error '{mode}'; choose from {', '.join(MODES)}")
     if mode == "skip" and "mcap" in formats:
@@ -33,28 +34,33 @@ def check_mode(mode: str, formats: Sequence[str]) -> None:
                           "drop the samples found to reference a frame skipped by another job")
 
 
-def item(what: str, id_: int | str, exc: OEError | str) -> dict:
+def item(what: str, id_: int | str, exc: OEError) -> dict:
     """One skipped item: what it is, its id, the file at fault and why."""
-    if isinstance(exc, OEError):
-        return {"what": what, "id": id_, "file": exc.path, "reason": exc.problem}
-    return {"what": what, "id": id_, "file": None, "reason": exc}
+    return {"what": what, "id": id_, "file": exc.path, "reason": exc.problem}
 
 
 def readable_frames(source, frames: np.ndarray, keys: tuple[str, ...], mode: str,
                     skipped: list[dict]) -> Iterator[tuple[int, dict]]:
-    """source.iter_frames, restarted after each frame that fails to read (mode skip) and listing it in `skipped`."""
-    pos = 0
-    while pos < len(frames):
+    """source.iter_frames, restarted past each frame that fails to read (mode skip), listing it in `skipped`.
+
+    The failed frame is the error's index when it names one of the frames still to come (a source may read
+    ahead), else the next one; the restart resumes at the first frame not yet yielded."""
+    todo = np.asarray(frames, dtype=np.int64)
+    while len(todo):
+        done = 0
         try:
-            for fid, arrays in source.iter_frames(frames[pos:], keys):
-                pos += 1
+            for fid, arrays in source.iter_frames(todo, keys):
+                done += 1
                 yield fid, arrays
             return
         except OEError as exc:
             if mode != "skip":
                 raise
-            skipped.append(item("frame", int(frames[pos]), exc))
-            pos += 1
+            rest = todo[done:]
+            named = isinstance(exc.index, (int, np.integer)) and int(exc.index) in rest
+            bad = int(exc.index) if named else int(rest[0])
+            skipped.append(item("frame", bad, exc))
+            todo = rest[rest != bad]
 
 
 def sample_frames(row: dict) -> list[int]:
