@@ -102,8 +102,8 @@ def run_job(spec: JobSpec) -> dict:
     for name, running in stats.items():
         if columns[name]:
             running.add(np.stack(columns[name]).astype(np.float64, copy=False))
-    samples, degenerate = build_samples(spec, BuildContext(options=config, resources=load_resources(Path(spec.out), config)),
-                                        skipped)
+    ctx = BuildContext(options=config, resources=load_resources(Path(spec.out), config, source))
+    samples, degenerate = build_samples(spec, ctx, skipped)
 
     writer = ShardSetWriter(spec.out)
     if "arrow" in config.formats:
