@@ -88,7 +88,7 @@ def main() -> None:
 
     from oe_data.config import ConvertConfig
     from oe_data.convert import convert
-    from oe_data.layout import SUBSETS
+    from oe_data.config import SUBSETS
 
     torch.set_num_threads(args.threads)
     tmp = Path(tempfile.mkdtemp(prefix="bench-steps-"))
