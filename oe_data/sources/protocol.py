@@ -130,6 +130,26 @@ METADATA_KEYS = ("kind", "path", "name", "fingerprint", "frames", "episodes", "w
                  "vectors", "action", "action_bounds", "state")
 
 
+def describe(source: "Source", kind: str, action: str | None, action_bounds: list | None, state: str | None) -> dict:
+    """The contract's keys of `source.metadata()`, in METADATA_KEYS order; a source adds its own after them."""
+    return {
+        "kind": kind,
+        "path": str(Path(source.path).resolve()),
+        "name": source.name,
+        "fingerprint": source.fingerprint,
+        "frames": source.num_frames,
+        "episodes": len(source.episodes),
+        "windows": len(source.windows),
+        "scenes": source.scenes,
+        "fps": source.fps,
+        "cameras": [camera_entry(c) for c in source.cameras],
+        "vectors": [vector_entry(v) for v in source.vectors],
+        "action": action,
+        "action_bounds": action_bounds,
+        "state": state,
+    }
+
+
 def camera_entry(camera: CameraSpec) -> dict:
     """A camera spec as plain data for the manifest (its label only where it has one)."""
     entry = {"name": camera.name, "shape": list(camera.shape), "storage": camera.storage}

@@ -17,7 +17,7 @@ from oe_data.errors import ConfigError, SourceError
 from oe_data.records import Window
 from oe_data.sources.calvin import shapes
 from oe_data.sources.calvin.shapes import FRAME_KEYS
-from oe_data.sources.protocol import camera_entry, vector_entry
+from oe_data.sources.protocol import describe
 
 FRAME_PATTERN = "episode_{:07d}.npz"
 ANNOTATIONS = Path("lang_annotations") / "auto_lang_ann.npy"
@@ -207,23 +207,7 @@ class CalvinSplit:
 
     def metadata(self) -> dict:
         """The manifest's "source" section (the contract of protocol.py; CALVIN adds its split name)."""
-        return {
-            "kind": "calvin",
-            "path": str(self.path.resolve()),
-            "name": self.name,
-            "fingerprint": self.fingerprint,
-            "frames": self.num_frames,
-            "episodes": len(self.episodes),
-            "windows": len(self.windows),
-            "scenes": self.scenes,
-            "fps": self.fps,
-            "cameras": [camera_entry(c) for c in self.cameras],
-            "vectors": [vector_entry(v) for v in self.vectors],
-            "action": shapes.ACTION,
-            "action_bounds": list(shapes.ACTION_BOUNDS),
-            "state": shapes.STATE,
-            "split": self.name,
-        }
+        return describe(self, "calvin", shapes.ACTION, list(shapes.ACTION_BOUNDS), shapes.STATE) | {"split": self.name}
 
     def frame_path(self, frame: int) -> Path:
         return self.path / FRAME_PATTERN.format(frame)

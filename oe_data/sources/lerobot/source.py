@@ -18,7 +18,7 @@ from oe_data.sources.lerobot.images import decode_image
 from oe_data.sources.lerobot.info import INFO, read_info
 from oe_data.sources.lerobot.parquet import check_columns, iter_rows, vector_array
 from oe_data.sources.lerobot.video import TOLERANCE_S, VideoCursor
-from oe_data.sources.protocol import NO_SCENE, CameraSpec, VectorSpec, camera_entry, vector_entry
+from oe_data.sources.protocol import NO_SCENE, CameraSpec, VectorSpec, describe
 
 ACTION = "action"  # LeRobot's feature names for what a policy outputs and for proprioception
 STATE = "observation.state"
@@ -124,21 +124,8 @@ class LeRobotSource:
     def metadata(self) -> dict:
         """Plain data for the manifest (protocol.py's contract): counts, cameras and vectors with their names."""
         names = [v.name for v in self.vectors]
-        return {
-            "kind": "lerobot",
-            "path": str(self.path.resolve()),
-            "name": self.name,
-            "fingerprint": self.fingerprint,
-            "frames": self.num_frames,
-            "episodes": len(self.episodes),
-            "windows": len(self.windows),
-            "scenes": [],
-            "fps": self.fps,
-            "cameras": [camera_entry(c) for c in self.cameras],
-            "vectors": [vector_entry(v) for v in self.vectors],
-            "action": ACTION if ACTION in names else None,
-            "action_bounds": None,  # normalised with the manifest's statistics
-            "state": STATE if STATE in names else None,
+        # action_bounds None: the trainer normalises with the manifest's statistics.
+        return describe(self, "lerobot", ACTION if ACTION in names else None, None, STATE if STATE in names else None) | {
             "codebase_version": self.info.version,
             "robot_type": self.info.robot_type,
             "tasks": len(self.tasks),
