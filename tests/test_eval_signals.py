@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import select
 import signal
 import subprocess
 import sys
@@ -34,6 +35,12 @@ if __name__ == "__main__":  # spawned workers import this file
 """
 
 
+def first_line(proc: subprocess.Popen, timeout_s: float = 120.0) -> str:
+    """The driver's first line, or "" after `timeout_s`: a stalled driver fails the test instead of hanging the run."""
+    ready, _, _ = select.select([proc.stdout], [], [], timeout_s)
+    return proc.stdout.readline().strip() if ready else ""
+
+
 def children(pid: int) -> set[int]:
     found = set()
     for stat in Path("/proc").glob("[0-9]*/stat"):
@@ -63,7 +70,7 @@ def test_pool_workers_die_with_their_driver(tmp_path, sig):
                               text=True, cwd=tmp_path)
     workers: set[int] = set()
     try:
-        assert driver.stdout.readline().strip() == "running"  # both workers built and rolling out
+        assert first_line(driver) == "running"  # both workers built and rolling out
         workers = children(driver.pid)
         assert len(workers) >= 2  # the two env workers (and the resource tracker)
         os.kill(driver.pid, sig)
