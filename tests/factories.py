@@ -52,3 +52,17 @@ def make_split(root: Path, episodes=((0, 99), (100, 219)), window: int = 40, ste
            "language": {"ann": anns, "task": tasks, "emb": np.zeros((len(indx), 1, 384), np.float32)}}
     np.save(root / "lang_annotations" / "auto_lang_ann.npy", ann, allow_pickle=True)
     return root
+
+
+def save_tiny_detectors(tmp_path_factory) -> dict:
+    """Tiny random OWLv2 and Grounding DINO saved with save_pretrained, as a user's local model folders."""
+    from oe_data.detect import grounding_dino, owlv2
+
+    dirs = {}
+    for name, module in (("owlv2", owlv2), ("grounding-dino", grounding_dino)):
+        path = tmp_path_factory.mktemp(name)
+        model, processor = module.tiny_parts(seed=0)
+        model.save_pretrained(path)
+        processor.save_pretrained(path)
+        dirs[name] = path
+    return dirs

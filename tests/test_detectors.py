@@ -19,6 +19,7 @@ from oe_data.objects.bank import build_crops
 from oe_data.objects.filters import PoolConfig
 from oe_data.sources.calvin import scene as calvin_scene
 from oe_data.sources.calvin import CalvinSplit
+from tests.factories import save_tiny_detectors
 
 OBJECTS = ["red_block", "drawer", "led", "slider"]
 
@@ -26,16 +27,7 @@ OBJECTS = ["red_block", "drawer", "led", "slider"]
 @pytest.fixture(scope="module")
 def tiny_dirs(tmp_path_factory):
     """Tiny random OWLv2 and Grounding DINO saved with save_pretrained, as a user's local model folders."""
-    from oe_data.detect import grounding_dino, owlv2
-
-    dirs = {}
-    for name, module in (("owlv2", owlv2), ("grounding-dino", grounding_dino)):
-        path = tmp_path_factory.mktemp(name)
-        model, processor = module.tiny_parts(seed=0)
-        model.save_pretrained(path)
-        processor.save_pretrained(path)
-        dirs[name] = path
-    return dirs
+    return save_tiny_detectors(tmp_path_factory)
 
 
 @pytest.fixture(scope="module")

@@ -27,6 +27,7 @@ from oe_data.shards.files import sha256  # noqa: E402
 from oe_data.shards.reader import ShardSet  # noqa: E402
 from oe_data.sources.lerobot import LeRobotSource  # noqa: E402
 from oe_data.verify import verify  # noqa: E402
+from tests.factories import save_tiny_detectors
 
 TOP = "observation.images.top"
 # 128 px top camera: the tiny detectors' random boxes are mostly under PoolConfig.min_side at 64 px.
@@ -42,16 +43,7 @@ def dataset(tmp_path_factory) -> Path:
 @pytest.fixture(scope="module")
 def models(tmp_path_factory) -> dict[str, Path]:
     """Tiny random Grounding DINO and OWLv2 saved with save_pretrained, as a user's local model folders."""
-    from oe_data.detect import grounding_dino, owlv2
-
-    out = {}
-    for name, module in (("grounding-dino", grounding_dino), ("owlv2", owlv2)):
-        path = tmp_path_factory.mktemp(name)
-        model, processor = module.tiny_parts(seed=0)
-        model.save_pretrained(path)
-        processor.save_pretrained(path)
-        out[name] = path
-    return out
+    return save_tiny_detectors(tmp_path_factory)
 
 
 @pytest.fixture(scope="module")
