@@ -13,6 +13,8 @@ from pathlib import Path
 import psutil
 import pytest
 
+from tests.processes import end_all, kill_driver
+
 ROOT = Path(__file__).resolve().parents[1]
 
 # A driver that runs long jobs on convert's local process pool (the pool `convert --workers 2` uses).
@@ -44,16 +46,9 @@ def test_workers_die_with_their_driver(sig):
     workers: list[psutil.Process] = []
     try:
         workers = _workers(psutil.Process(proc.pid), 2)
-        os.kill(proc.pid, sig)
-        proc.wait(10)
-        _gone, alive = psutil.wait_procs(workers, timeout=5.0)
-        assert alive == [], f"workers {[p.pid for p in alive]} outlived their driver"
+        kill_driver(proc, workers, sig)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-        for p in workers:  # orphans are no longer our children: end them by pid when the test failed
-            if p.is_running():
-                p.kill()
+        end_all(proc, workers)
 
 
 def test_die_with_parent_in_a_plain_child():
@@ -71,13 +66,9 @@ def test_die_with_parent_in_a_plain_child():
     try:
         child = psutil.Process(int(proc.stdout.readline()))
         time.sleep(1.5)  # let it import and arm
-        proc.kill()
-        proc.wait(10)
-        _gone, alive = psutil.wait_procs([child], timeout=5.0)
-        assert alive == []
+        kill_driver(proc, [child], signal.SIGKILL)
     finally:
-        if proc.poll() is None:
-            proc.kill()
+        end_all(proc, [child])
 
 
 def test_killed_convert_leaves_no_workers(calvin_root, tmp_path):
@@ -93,14 +84,7 @@ def test_killed_convert_leaves_no_workers(calvin_root, tmp_path):
         # Killed as soon as its workers exist (the whole conversion takes ~2 s): a worker whose initializer has not
         # run yet still sees that its driver (whose pid it was given) is gone, and exits.
         workers = _workers(psutil.Process(proc.pid), 2, settle=0.0)
-        os.kill(proc.pid, signal.SIGKILL)
-        proc.wait(10)
+        kill_driver(proc, workers, signal.SIGKILL)
         assert not (out / "manifest.json").exists(), "the conversion finished before it could be killed"
-        _gone, alive = psutil.wait_procs(workers, timeout=5.0)
-        assert alive == [], f"workers {[p.pid for p in alive]} outlived their driver"
     finally:
-        if proc.poll() is None:
-            proc.kill()
-        for p in workers:
-            if p.is_running():
-                p.kill()
+        end_all(proc, workers)

@@ -3,7 +3,8 @@
 It lets the chain logic, the statistics, the executors and the reports run where calvin_env is absent. A task
 "succeeds" once the policy has pushed forward (action[0] > 0) on `need` steps since the subtask started, unless
 the task is listed as impossible; images encode the step count so videos and observations can be checked.
-`work_ms` burns CPU per rendered observation to stand in for rendering cost in benchmarks.
+`work_ms` burns CPU per rendered observation to stand in for rendering cost in benchmarks; `wait_ms` sleeps per
+step instead (a simulator paced by something else), for tests that need a rollout running without a core spent on it.
 """
 
 from __future__ import annotations
@@ -21,20 +22,21 @@ class StandInEnvSpec:
     need: dict = field(default_factory=dict)  # task -> forward steps it needs (default DEFAULT_NEED)
     impossible: tuple[str, ...] = ()  # tasks that never succeed
     work_ms: float = 0.0  # CPU time burnt per rendered observation (0 = free)
+    wait_ms: float = 0.0  # wall time slept per step, using no CPU (0 = none)
 
     def check(self) -> None:
         pass
 
     def describe(self) -> dict:
-        return {"env": "stand-in (test double)", "render": "none", "work_ms": self.work_ms}
+        return {"env": "stand-in (test double)", "render": "none", "work_ms": self.work_ms, "wait_ms": self.wait_ms}
 
     def __call__(self, action_space: str = "rel") -> tuple["StandInEnv", "StandInOracle"]:
-        return StandInEnv(self.work_ms), StandInOracle(dict(self.need), frozenset(self.impossible))
+        return StandInEnv(self.work_ms, self.wait_ms), StandInOracle(dict(self.need), frozenset(self.impossible))
 
 
 class StandInEnv:
-    def __init__(self, work_ms: float = 0.0):
-        self.work_ms = work_ms
+    def __init__(self, work_ms: float = 0.0, wait_ms: float = 0.0):
+        self.work_ms, self.wait_ms = work_ms, wait_ms
         self.robot_obs = np.zeros(15)
         self.scene_obs = np.zeros(24)
         self.t = 0
@@ -53,6 +55,8 @@ class StandInEnv:
     def step(self, action: np.ndarray, render: bool = True) -> dict:
         action = np.asarray(action, dtype=np.float64)
         assert action.shape == (7,), action.shape
+        if self.wait_ms > 0:
+            time.sleep(self.wait_ms / 1000.0)
         self.t += 1
         self.forward += int(action[0] > 0)
         self.robot_obs[:3] += 0.02 * np.clip(action[:3], -1, 1)
