@@ -22,20 +22,12 @@ sys.path.insert(0, str(ROOT))
 
 import pyarrow as pa  # noqa: E402
 
+from benchmarks.timing import best  # noqa: E402
 from oe_data import images  # noqa: E402
 from oe_data.config import ConvertConfig  # noqa: E402
 from oe_data.convert import convert  # noqa: E402
 from oe_data.shards.files import sha256  # noqa: E402
 from oe_data.shards.reader import ShardSet  # noqa: E402
-
-
-def best(fn, repeat: int = 5) -> float:
-    times = []
-    for _ in range(repeat):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return min(times)
 
 
 def main() -> None:

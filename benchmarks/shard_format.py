@@ -22,19 +22,11 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from benchmarks.timing import best  # noqa: E402
 from oe_data import images  # noqa: E402
 from oe_data.config import ConvertConfig  # noqa: E402
 from oe_data.convert import RunOptions, convert  # noqa: E402
 from oe_data.shards.reader import ShardSet  # noqa: E402
-
-
-def best(fn, repeat: int = 3) -> float:
-    times = []
-    for _ in range(repeat):
-        t = time.process_time()
-        fn()
-        times.append(time.process_time() - t)
-    return min(times)
 
 
 def main() -> None:
@@ -53,8 +45,9 @@ def main() -> None:
         ds = ShardSet(next(Path(tmp).glob("fail*")))
         ids = [int(i) for i in ds.frame_indices]
         table_rows = {i: ds.frame_row(i, tuple(ds.camera_names)) for i in ids}
-        floor = best(lambda: [images.decode(r[c]) for r in table_rows.values() for c in ds.camera_names])
-        frame = best(lambda: [ds.frame(i) for i in ids])
+        floor = best(lambda: [images.decode(r[c]) for r in table_rows.values() for c in ds.camera_names],
+                     3, time.process_time)
+        frame = best(lambda: [ds.frame(i) for i in ids], 3, time.process_time)
     print(f"frame: {len(ids)} frames, ShardSet.frame {frame * 1e3:.1f} ms vs decode only {floor * 1e3:.1f} ms: "
           f"{frame / floor:.2f}x")
     print(f"on_error: convert skip {skip:.2f} s vs fail {fail:.2f} s: {skip / fail:.2f}x")

@@ -11,7 +11,6 @@ kept: the ratio draw / fixed is what to compare across machines.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import tempfile
@@ -21,6 +20,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
+
+from benchmarks.timing import write_report  # noqa: E402
 
 
 def main() -> None:
@@ -52,8 +53,7 @@ def main() -> None:
               "draw_over_fixed_time": best["draw"] / best["fixed"]}
     print(f"{n} vos items: fixed {report['fixed_items_per_s']:.0f}/s, draw {report['draw_items_per_s']:.0f}/s, "
           f"draw / fixed time {report['draw_over_fixed_time']:.2f}")
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(report, indent=1) + "\n")
+    write_report(args.out, report)
 
 
 if __name__ == "__main__":

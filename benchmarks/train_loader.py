@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import atexit
-import json
 import os
 import shutil
 import sys
@@ -29,6 +28,8 @@ sys.path.insert(0, str(ROOT))
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
 import numpy as np  # noqa: E402
+
+from benchmarks.timing import write_report  # noqa: E402
 
 CHUNK = 5
 
@@ -133,8 +134,7 @@ def main() -> None:
         print(f"  {name:16s} {r:9.1f} samples/s")
     print(f"  shards vs npz-window: {report['speedup_vs_npz_window']:.1f}x, vs npz-minimal: "
           f"{report['speedup_vs_npz_minimal']:.1f}x")
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(report, indent=1) + "\n")
+    write_report(args.out, report)
 
 
 if __name__ == "__main__":

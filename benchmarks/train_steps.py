@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import atexit
-import json
 import os
 import shutil
 import sys
@@ -21,6 +20,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
+
+from benchmarks.timing import write_report  # noqa: E402
 
 
 def _args() -> argparse.Namespace:
@@ -107,8 +108,7 @@ def main() -> None:
     print(f"  model only : {model_steps:6.2f} steps/s ({model_steps * args.batch_size:.0f} samples/s)")
     for name, r in loop.items():
         print(f"  loop {name:10s}: {r:6.2f} steps/s ({r * args.batch_size:.0f} samples/s)")
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(report, indent=1) + "\n")
+    write_report(args.out, report)
 
 if __name__ == "__main__":
     main()
