@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import importlib.util
+import io
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -166,11 +169,18 @@ class SimRenderer:
         if not p.isConnected(0):  # a placeholder client 0, so that every env here is built the same way
             _DUMMY["cid"] = p.connect(p.DIRECT)
         before = p.getNumBodies(physicsClientId=0)
+        error = None
         try:
             env = hydra.utils.instantiate(conf.env, show_gui=False, use_vr=False, use_scene_info=True)
         except InstantiationException as exc:  # a section calvin_env's classes cannot be built from
-            raise ConfigError(f"calvin_env cannot build scene {scene} from it ({_root_cause(exc)})",
-                              validation_dir(self.dataset) / MERGED_CONFIG) from None
+            error = ConfigError(f"calvin_env cannot build scene {scene} from it ({_root_cause(exc)})",
+                                validation_dir(self.dataset) / MERGED_CONFIG)
+        if error is not None:
+            # The half-built env's __del__ disconnects its client and prints "disconnecting id N": run it now,
+            # silenced, rather than after the one-line error when the process exits.
+            with contextlib.redirect_stdout(io.StringIO()):
+                gc.collect()
+            raise error
         for index in reversed(range(before, p.getNumBodies(physicsClientId=0))):  # calvin_env's stray pedestal
             p.removeBody(p.getBodyUniqueId(index, physicsClientId=0), physicsClientId=0)
         _own_base_cylinder(env)

@@ -177,3 +177,7 @@ def test_a_merged_config_calvin_env_cannot_build_is_one_line(calvin_env_installe
     assert result.exit_code == 2 and len(lines) == 1 and result.output.strip().endswith(lines[0]), result.output
     assert lines[0].startswith(f"error: {config}: calvin_env cannot build scene calvin_scene_D from it (TypeError: ")
     assert "missing 10 required positional arguments" in lines[0]
+    import pybullet
+
+    # The half-built env's physics client is gone now, not at exit (where its __del__ would print after the error).
+    assert [cid for cid in range(1, 16) if pybullet.isConnected(cid)] == []
