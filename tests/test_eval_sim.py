@@ -163,3 +163,16 @@ def test_a_report_with_0_and_100_percent_rows_from_the_real_env(real, tmp_path):
     assert {p.name for p in tmp_path.iterdir()} >= {"results.json", "results.md", "results.png", "timing.json"}
     text = (tmp_path / "results.md").read_text()
     assert "| Lang | 100.0% (43.9–100.0) |" in text and "| VOS | 0.0% (0.0–56.1) |" in text
+
+
+def test_a_closed_env_prints_nothing_when_it_is_freed_later(sim_mini):
+    """calvin_env's __del__ prints "disconnecting id N from server": an env closed through CalvinEnv stays silent
+    even when something still holds it and it is freed at exit (as a module fixture's env is)."""
+    code = ("import sys; from oe_bench.evaluate.calvin import CalvinEnv, build_env\n"
+            f"raw, oracle = build_env({str(sim_mini / 'validation')!r}, 'cpu')\n"
+            "CalvinEnv(raw).close()\n"
+            "print('closed', flush=True)\n")  # `raw` is still held here, and freed only as the interpreter exits
+    res = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert res.stdout.strip().splitlines()[-1] == "closed", res.stdout[-500:]
+    assert "Not connected to physics server" not in res.stderr

@@ -214,10 +214,15 @@ class CalvinEnv:
             close = getattr(env, "close", None)
             if close is not None:
                 close()
-            if hasattr(env, "cid"):
-                env.cid = -1  # __del__'s close then skips the disconnect
+                # __del__ calls close() again, whenever the env is freed, and either branch of it prints: make
+                # that call a no-op (something, a fixture say, may still hold the env, so it can come at exit).
+                env.close = _closed
             del env
             gc.collect()  # the env sits in reference cycles: run its __del__ here, under the redirect
+
+
+def _closed() -> None:
+    """What a closed calvin_env env's close() becomes: nothing to disconnect, nothing to print."""
 
 
 @dataclass
