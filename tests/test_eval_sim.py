@@ -165,10 +165,10 @@ def test_a_report_with_0_and_100_percent_rows_from_the_real_env(real, tmp_path):
     assert "| Lang | 100.0% (43.9–100.0) |" in text and "| VOS | 0.0% (0.0–56.1) |" in text
 
 
-def test_a_closed_env_prints_nothing_when_it_is_freed_later(sim_mini):
+def test_a_closed_env_prints_nothing_when_it_is_freed_later(sim_mini, calvin_env_installed):
     """calvin_env's __del__ prints "disconnecting id N from server": an env closed through CalvinEnv stays silent
     even when something still holds it and it is freed at exit (as a module fixture's env is)."""
-    code = ("import sys; from oe_bench.evaluate.calvin import CalvinEnv, build_env\n"
+    code = ("from oe_bench.evaluate.calvin import CalvinEnv, build_env\n"
             f"raw, oracle = build_env({str(sim_mini / 'validation')!r}, 'cpu')\n"
             "CalvinEnv(raw).close()\n"
             "print('closed', flush=True)\n")  # `raw` is still held here, and freed only as the interpreter exits
