@@ -14,17 +14,16 @@ from typer.testing import CliRunner
 pytest.importorskip("av")  # the `lerobot` extra
 
 from cli.data import app  # noqa: E402
+from fixtures import LEROBOT_WRITTEN as WRITTEN  # noqa: E402
 from fixtures.generate_lerobot import LeRobotFixture, generate  # noqa: E402
 from oe_data import images  # noqa: E402
-from oe_data.config import ConvertConfig  # noqa: E402
+from oe_data.config import SUBSETS, ConvertConfig  # noqa: E402
 from oe_data.convert import RunOptions, convert  # noqa: E402
-from oe_data.config import SUBSETS  # noqa: E402
 from oe_data.shards.mcap_reader import read_mcap  # noqa: E402
 from oe_data.shards.reader import ShardSet  # noqa: E402
 from oe_data.sources.registry import open_source  # noqa: E402
 from oe_data.verify import verify  # noqa: E402
 
-WRITTEN = Path(__file__).resolve().parents[1] / "fixtures" / "lerobot_written_by_lerobot"
 CAMERAS = ["observation.images.front", "observation.images.wrist"]
 EPISODES = [(0, 13, "push the red block to the left"), (14, 22, "open the drawer"), (23, 33, "push the red block to the left")]
 # Every window and segment drawn; VGR segments of 8 frames (the episodes hold 9-14 frames).

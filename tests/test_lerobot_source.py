@@ -15,14 +15,13 @@ import typer
 pytest.importorskip("av")  # the `lerobot` extra
 
 from cli.common import guarded  # noqa: E402
-from fixtures import CALVIN_TINY  # noqa: E402
+from fixtures import CALVIN_TINY, LEROBOT_WRITTEN as WRITTEN  # noqa: E402
 from fixtures.generate_lerobot import LeRobotFixture, generate, source_frame, vectors, write_video  # noqa: E402
 from oe_data.errors import ConfigError, OEError, SourceError  # noqa: E402
 from oe_data.sources.calvin import CalvinSplit  # noqa: E402
 from oe_data.sources.lerobot import LeRobotSource, is_lerobot_root, open_lerobot  # noqa: E402
 from oe_data.sources.protocol import NO_SCENE, Source, missing_members  # noqa: E402
 
-WRITTEN = Path(__file__).resolve().parents[1] / "fixtures" / "lerobot_written_by_lerobot"
 CFG = LeRobotFixture()
 CAMERAS = list(CFG.cameras)
 TOP = "observation.images.top"

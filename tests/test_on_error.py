@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import json
 import shutil
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+from fixtures import CALVIN_TINY
 from oe_data.config import ConvertConfig
 from oe_data.convert import RunOptions, convert
 from oe_data.errors import ConfigError, ShardError, SourceError
@@ -20,7 +20,7 @@ from oe_data.subsets import Subset, register, unregister
 from oe_data.verify import verify
 from tests.safety import nothing_complete, one_line, run, snapshot
 
-FIXTURE = Path(__file__).resolve().parents[1] / "fixtures" / "calvin_tiny" / "validation"
+FIXTURE = CALVIN_TINY / "validation"
 CONFIG = ConvertConfig(subsets=("lang", "vdl", "vgr"), segment_length=16, shard_size=60)
 
 

@@ -4,17 +4,15 @@ from __future__ import annotations
 
 import json
 import pickle
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from fixtures import CALVIN_TINY
+from fixtures import CALVIN_TINY, LEROBOT_WRITTEN as WRITTEN
 from oe_data.errors import SourceError
 from oe_data.sources.protocol import METADATA_KEYS, Source, missing_members
 from oe_data.sources.registry import SOURCES, SourceRef, detect, open_source
 
-WRITTEN = Path(__file__).resolve().parents[1] / "fixtures" / "lerobot_written_by_lerobot"
 # One committed fixture per registered kind: (path, split names, whether the path is a root).
 FIXTURES = {
     "calvin": (CALVIN_TINY, ["training", "validation"], True),

@@ -3,12 +3,12 @@
 
 from __future__ import annotations
 
-from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
 import pytest
 
+from fixtures import CALVIN_TINY as FIXTURE
 from oe_bench import kit as kit_module
 from oe_bench import sim_render
 from oe_bench.build_config import BuildConfig, subtask_rng
@@ -26,7 +26,6 @@ from oe_data.sources.calvin import open_calvin
 from oe_data.subsets import BuildContext, PlanItem, Subset, get, names, register, registry, unregister
 from oe_data.subsets.base import SEGMENTS, WINDOWS
 
-FIXTURE = Path(__file__).resolve().parents[1] / "fixtures" / "calvin_tiny"
 
 
 @pytest.fixture(scope="module")

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import os
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,6 +12,7 @@ import pytest
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 pytest.importorskip("av")  # the `lerobot` extra
 
+from fixtures import LEROBOT_WRITTEN  # noqa: E402
 from oe_data.config import ConvertConfig  # noqa: E402
 from oe_data.convert import convert  # noqa: E402
 from oe_data.sources.lerobot import LeRobotSource  # noqa: E402
@@ -23,7 +23,7 @@ from oe_train.data import ShardExamples  # noqa: E402
 from oe_train.loop import train  # noqa: E402
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
-WRITTEN = Path(__file__).resolve().parents[1] / "fixtures" / "lerobot_written_by_lerobot" / "video"
+WRITTEN = LEROBOT_WRITTEN / "video"
 CAMERAS = ("observation.images.front", "observation.images.wrist")
 
 
@@ -57,11 +57,12 @@ def test_act_gives_five_actions_in_the_datasets_units(run, shards):
     policy = OEVLAPolicy.load(run)
     examples = ShardExamples(shards, ["lang"], policy.action_tokenizer, policy.options)
     row, t = examples.locate("lang", 0)
-    frame = LeRobotSource(WRITTEN).read(t, CAMERAS + ("action",))  # the observation as LeRobot stores it
+    source = LeRobotSource(WRITTEN)
+    frame = source.read(t, CAMERAS + ("action",))  # the observation as LeRobot stores it
     instruction = [seg.text for seg in examples.ds.sample("lang", row).instruction]
     example = examples.example("lang", 0)
-    episode_end = LeRobotSource(WRITTEN).episode_of(t).end
-    target = [LeRobotSource(WRITTEN).read(f, ("action",))["action"] for f in range(t, min(t + 5, episode_end + 1))]
+    episode_end = source.episode_of(t).end
+    target = [source.read(f, ("action",))["action"] for f in range(t, min(t + 5, episode_end + 1))]
     np.testing.assert_array_equal(example.meta["actions"][: len(target)], np.stack(target))  # stored = LeRobot's
     np.testing.assert_array_equal(example.meta["actions"][0], frame["action"])
     actions = policy.act({c: frame[c] for c in CAMERAS}, instruction)
