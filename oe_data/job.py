@@ -39,13 +39,17 @@ class JobSpec:
 
 
 def is_complete(spec: JobSpec) -> bool:
-    """A job is complete when its record exists and every file it lists has the recorded checksum."""
+    """A job is complete when its record exists, was made under the same --on-error mode (a skip record carries
+    what drop_referencing needs, a fail record does not), and every file it lists has the recorded checksum."""
     record = Path(spec.out) / layout.job_record(spec.index)
     if not record.exists():
         return False
     try:
-        files = json.loads(record.read_text())["files"]
+        recorded = json.loads(record.read_text())
+        files = recorded["files"]
     except (ValueError, KeyError):
+        return False
+    if recorded.get("on_error", "fail") != spec.on_error:
         return False
     for rel, entry in files.items():
         path = Path(spec.out) / rel
@@ -122,6 +126,7 @@ def run_job(spec: JobSpec) -> dict:
         "skipped": {s: degenerate[s] for s in config.subsets},
         "drawn": {s: drawn for s in config.subsets if (drawn := tally_provenance(samples[s]))},
         "stats": {key: value.to_partial() for key, value in stats.items()},
+        "on_error": spec.on_error,
     }
     if spec.on_error == "skip":  # what on_error.drop_referencing needs to drop samples after every job has run
         record["skipped_items"] = skipped

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -24,17 +25,23 @@ FIXTURE = CALVIN_TINY / "validation"
 CONFIG = ConvertConfig(subsets=("lang", "vdl", "vgr"), segment_length=16, shard_size=60)
 
 
-@pytest.fixture(scope="module")
-def corrupt(tmp_path_factory) -> tuple[Path, int]:
-    """The fixture's validation split with the file of one frame that a lang sample covers truncated."""
+def corrupt_copy(out: Path, which: int) -> tuple[Path, int]:
+    """A copy of the fixture's validation split with the file of one frame truncated: one that lang sample `which`
+    (in plan order) covers."""
     split = open_calvin(FIXTURE)["validation"]
-    lang = next(it for it in make_plan(split, CONFIG).items if it.subset == "lang")
+    lang = [it for it in make_plan(split, CONFIG).items if it.subset == "lang"][which]
     frame = lang.start + 2
-    root = tmp_path_factory.mktemp("corrupt") / "validation"
+    root = out / "validation"
     shutil.copytree(FIXTURE, root)
     path = root / f"episode_{frame:07d}.npz"
     path.write_bytes(path.read_bytes()[:300])
     return root, frame
+
+
+@pytest.fixture(scope="module")
+def corrupt(tmp_path_factory) -> tuple[Path, int]:
+    """The first lang sample's frames hold the corrupt one."""
+    return corrupt_copy(tmp_path_factory.mktemp("corrupt"), 0)
 
 
 def referenced(shards, subset: str) -> set[int]:
@@ -86,6 +93,18 @@ def test_skip_leaves_the_frame_and_every_sample_referencing_it_out(corrupt, tmp_
     (tmp_path / "b" / "manifest.json").write_text(json.dumps(manifest))
     with pytest.raises(ShardError, match=f"frame {frame + 1} is listed as skipped but has a frames row"):
         verify(tmp_path / "b")
+
+
+def test_resume_under_another_mode_reruns_the_jobs_it_kept(tmp_path):
+    """A conversion stopped by a corrupt frame, resumed with --on-error skip, ends as a skip run from scratch does
+    (jobs done under fail lack what skip needs to drop the samples that reference a skipped frame)."""
+    root, _frame = corrupt_copy(tmp_path, -1)  # in a late job: the jobs before it finish and are kept
+    with pytest.raises(SourceError, match="corrupt or truncated"):
+        convert(root, tmp_path / "r", CONFIG)
+    assert list((tmp_path / "r").glob("**/job-*.json")), "the stopped run kept no job to resume"
+    convert(root, tmp_path / "r", CONFIG, RunOptions(resume=True, on_error="skip"))
+    convert(root, tmp_path / "s", CONFIG, RunOptions(on_error="skip"))
+    assert snapshot(tmp_path / "r") == snapshot(tmp_path / "s")
 
 
 def _fussy(item, rng, ctx) -> Sample:
