@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import re
+from collections import Counter
 
 import numpy as np
 import pyarrow as pa
@@ -15,7 +16,8 @@ from oe_data.config import ConvertConfig
 from oe_data.errors import ConfigError, ShardError
 from oe_data.objects import filters
 from oe_data.objects.pool import ObjectPool
-from oe_data.objects.bank import Crop, build_bank, load_bank, read_objects, sample_frames, scene_frames
+from oe_data.detect.base import Detection
+from oe_data.objects.bank import Crop, build_bank, detect_crops, load_bank, read_objects, sample_frames, scene_frames
 from oe_data.objects.filters import PoolConfig
 from oe_data.schema import OBJECTS, crop_from_row
 from oe_data.shards.files import sha256
@@ -324,3 +326,27 @@ def test_the_pool_serves_suite_images_as_it_serves_bank_crops():
     assert summary["drawer"]["scenes"] == ["calvin_scene_B"] and summary["red_block"]["source"] == "folder"
     assert crops.draw("red_block", np.random.default_rng(0), "calvin_scene_B").provenance["n"] == 3  # no B crop: any
     assert merged.crop_of(b"no such png") is None
+
+
+class _FixedBoxes:
+    """An open-vocabulary stand-in: one box per object per image, wherever the image is."""
+
+    name = "owlv2"
+
+    def detect(self, images, objects, contexts):
+        return [[Detection(obj, (40.0 + 30 * k, 60.0, 100.0 + 30 * k, 120.0), 0.9) for k, obj in enumerate(objects)]
+                for _ in images]
+
+
+def test_a_scene_without_facts_gets_the_image_tests_only(split, monkeypatch):
+    """A CALVIN split naming a scene that scene_geometry has no facts for: crops are still cut, judged by the
+    image tests alone (no scene-state cross-check), instead of the conversion stopping."""
+    frames = scene_frames(split, split.scenes[0])[:2]
+    monkeypatch.setattr(split, "scene_of", lambda frame: "calvin_scene_X")
+    assert not split.scene_model.knows("calvin_scene_X") and split.scene_model.knows(split.scenes[0])
+    filtered: Counter = Counter()
+    objects = ["red_block", "drawer"]
+    crops = detect_crops(split, frames, objects, _FixedBoxes(), PoolConfig(), {o: [] for o in objects}, filtered)
+    assert {c.scene for c in crops} == {"calvin_scene_X"} and {c.object for c in crops} <= set(objects)
+    assert crops and all(c.frame_index in frames for c in crops)
+    assert not filtered.keys() & {"gripper", "crowded", "occluded"}  # the scene-model tests never ran

@@ -95,8 +95,8 @@ def read_frame(split, frame: int) -> dict[str, np.ndarray]:
 
 def judge(det: Detection, image: np.ndarray, arrays: dict, context: FrameContext, model, refs: dict | None,
           open_vocabulary: bool, cfg: PoolConfig) -> tuple[str, str | None]:
-    """(status, rejection reason) of one detection before the duplicate test; `model` and `refs` (its boxes) are
-    None for a source without a scene model."""
+    """(status, rejection reason) of one detection before the duplicate test; `refs` (the model's boxes) is None
+    for a source without a scene model or a scene it does not know."""
     h, w = image.shape[:2]
     ref = None if refs is None else refs.get(det.object)
     if filters.too_small(det.box, cfg):
@@ -131,7 +131,8 @@ def detect_crops(split, frames: Sequence[int], objects: Sequence[str], detector:
         rgb = [a[camera] for a in arrays]
         found = detector.detect(rgb, objects, contexts)
         for frame, image, arr, context, dets in zip(batch, rgb, arrays, contexts, found):
-            refs = None if model is None else model.object_boxes(context.scene, arr)
+            # A scene the model has no facts for gets the image tests only, as a source without a model does.
+            refs = model.object_boxes(context.scene, arr) if model is not None and model.knows(context.scene) else None
             rank: Counter = Counter()
             for det in sorted(dets, key=lambda d: objects.index(d.object) if d.object in objects else len(objects)):
                 status, reason = judge(det, image, arr, context, model, refs, open_vocabulary, cfg)

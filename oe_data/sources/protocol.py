@@ -59,6 +59,8 @@ class SceneModel(Protocol):
     vectors: tuple[str, ...]  # the frame's vectors object_boxes reads
     depth: str | None  # key of `camera`'s depth image where a frame may have one
 
+    def knows(self, scene: str) -> bool: ...  # whether it has the scene's facts: the methods below need them
+
     def object_boxes(self, scene: str, arrays: dict[str, np.ndarray]) -> dict: ...  # object -> box in `camera`
 
     def gripper_overlap(self, scene: str, box: tuple, arrays: dict[str, np.ndarray]) -> float: ...

@@ -30,6 +30,9 @@ class CalvinSceneModel:
     vectors: tuple[str, ...] = ("scene_obs", "robot_obs")  # what object_boxes reads of a frame
     depth: str | None = "depth_static"  # the depth image of `camera`, where a split has one
 
+    def knows(self, name: str) -> bool:
+        return name in scene.SCENES
+
     def object_boxes(self, name: str, arrays: dict[str, np.ndarray]) -> dict[str, scene.Box]:
         return scene.object_boxes(name, arrays["scene_obs"], arrays.get("robot_obs"))
 
