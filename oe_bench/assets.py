@@ -59,10 +59,10 @@ class ObjectImage:
 
 def _occluded(split: CalvinSplit, crop, cfg: PoolConfig) -> float:
     """Share of the crop's box nearer the camera than the object's nearest corner (something covers it)."""
-    frame = split.read(crop.frame_index, ("depth_static", "scene_obs"))
-    corners = calvin_scene.object_extents(crop.scene, frame["scene_obs"])[crop.object]
-    nearest = float(calvin_scene.static_camera(crop.scene).depth(corners).min())
-    return filters.occluded_fraction(frame["depth_static"], crop.box, nearest, cfg.occlusion_margin)
+    model = split.scene_model
+    frame = split.read(crop.frame_index, (model.depth, *model.vectors))
+    nearest = model.near_depth(crop.scene, crop.object, frame)
+    return filters.occluded_fraction(frame[model.depth], crop.box, nearest, cfg.occlusion_margin)
 
 
 def crop_pool(splits: Sequence[CalvinSplit], scenes: Iterable[str], objects: Sequence[str], seed: int,

@@ -25,7 +25,6 @@ from oe_data.errors import ConfigError
 from oe_data.records import Segment
 from oe_data.render.fonts import HANDWRITING_FAMILIES
 from oe_data.subsets import lang, oif, registry, vdl, vos
-from oe_data.subsets.base import SEGMENTS
 from oe_data.subsets.phrases import Match
 
 
@@ -112,15 +111,16 @@ def row_builder(subset: str) -> Callable:
 def build_sequence(kit: Kit, seq: EvalSequence, subset: str) -> SuiteSequence:
     """One chain in one subset: the exact simulator reset state and the five instructions."""
     robot_obs, scene_obs = initial_env_state(seq.initial_state)
-    chain = goal_images.start_chain(kit, seq, robot_obs, scene_obs) if registry.get(subset).made_from == SEGMENTS else None
+    build = row_builder(subset)
+    chain = goal_images.start_chain(kit, seq, robot_obs, scene_obs) if registry.get(subset).suite_chain else None
     subtasks = []
     for position, task in enumerate(seq.tasks):
         rng = subtask_rng(kit.config.seed, seq.index, subset, position)
         goal = None
         if chain is not None:  # goal chains: each goal composed from the state the chain left
-            instruction, record, goal = row_builder(subset)(kit, task, rng, chain)
+            instruction, record, goal = build(kit, task, rng, chain)
         else:
-            instruction, record = row_builder(subset)(kit, task, rng)
+            instruction, record = build(kit, task, rng)
         subtasks.append(Subtask(task, EVAL_SENTENCES[task], instruction, record,
                                 *((goal.robot_obs, goal.scene_obs) if goal is not None else ())))
     return SuiteSequence(seq.index, subset, dict(seq.initial_state), robot_obs, scene_obs, subtasks)

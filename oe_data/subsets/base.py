@@ -64,6 +64,9 @@ class Subset:
     # Suite side: "module:function" of its row builder (kit, task, rng) -> (instruction, provenance), imported
     # when a suite is built (oe_data does not import oe_bench); None: the subset has no suite rows.
     suite_row: str | None = None
+    # The row builder takes a goal chain too, (kit, task, rng, chain) -> (instruction, provenance, goal): each
+    # subtask's goal is composed from the state the previous one left (VGR).
+    suite_chain: bool = False
     # Stream of a suite subtask's RNG; the built-in subsets keep the numbers their suites were built with.
     suite_stream: int | None = None
     sheet_image_height: int = 96  # px an inline image is drawn at in a suite sheet (oe_bench.show)

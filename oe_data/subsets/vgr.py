@@ -32,4 +32,4 @@ def build(item: PlanItem, rng: np.random.Generator, ctx: BuildContext) -> Sample
 
 # The suite's VGR rows are chains of composed goals (oe_bench.goal_images), built by oe_bench.rows.build_sequence.
 SUBSET = Subset("vgr", "VGR", build, prompt=PROMPT, made_from=SEGMENTS, segments=candidates,
-                suite_row="oe_bench.goal_images:vgr_row", suite_stream=3, sheet_image_height=190)
+                suite_row="oe_bench.goal_images:vgr_row", suite_chain=True, suite_stream=3, sheet_image_height=190)
