@@ -9,11 +9,10 @@ import typer
 from rich.table import Table
 
 from cli.bench_eval import eval_command, serve_policy_command
-from cli.common import guarded, make_app, out_console, progress_bar, split_list
+from cli.common import guarded, make_app, out_console, progress_bar, renamed, split_list
 from cli.options import Opt, Values, from_dataclasses
 from oe_bench.build_config import IMAGE_CODECS, BuildConfig
 from oe_bench.suite import SUBSETS
-from oe_data.errors import ConfigError
 
 app = make_app("OE-CALVIN: CALVIN's evaluation chains with open-ended multimodal instructions (base and hard suites).")
 
@@ -43,10 +42,8 @@ def build(
 
     def go():
         extra = {}
-        if types is not None:  # the deprecated name, kept for old scripts
-            if values.raw.get("subsets") is not None:
-                raise ConfigError("give --subsets only (--types is its deprecated name)")
-            extra["subsets"] = split_list(types)
+        if types is not None:
+            extra["subsets"] = split_list(renamed(values.raw.get("subsets"), types, "--subsets", "--types"))
         config = values.build(BuildConfig, **extra)
         with progress_bar("sequences") as update:
             return build_suite(src, out, config, update, overwrite=overwrite, workers=workers)
@@ -110,7 +107,7 @@ def show(suite: Path = typer.Argument(..., help="A suite folder."),
 
     def go():
         other = open_suite(compare) if compare is not None else None
-        wanted = subsets or types
+        wanted = renamed(subsets, types, "--subsets", "--types")
         return draw(open_suite(suite), sequence, out, list(split_list(wanted)) if wanted else None, other)
 
     path = guarded(go, debug)

@@ -13,7 +13,7 @@ from typing import Optional
 import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-from cli.common import console, guarded, split_list
+from cli.common import console, guarded, renamed, split_list
 from cli.options import Opt, Values, from_dataclasses
 from oe_bench.evaluate.runner import EvalConfig, RunOptions
 
@@ -78,7 +78,9 @@ def eval_command(values: Values = None,
     from oe_bench.evaluate.runner import evaluate
 
     def go():
-        extra = {"subsets": _subsets(deprecated_types)} if deprecated_types is not None else {}  # the deprecated name
+        extra = {}
+        if deprecated_types is not None:
+            extra["subsets"] = _subsets(renamed(values.raw.get("subsets"), deprecated_types, "--subsets", "--types"))
         config = values.build(EvalConfig, run=values.build(RunOptions), **extra)
         bars = _Bars()
         try:

@@ -76,3 +76,10 @@ def progress_bar(unit: str = "frames"):
 def split_list(text: str) -> tuple[str, ...]:
     """'a, b,,c' -> ('a', 'b', 'c'): a comma-separated option value."""
     return tuple(t.strip() for t in text.split(",") if t.strip())
+
+
+def renamed(value: str | None, deprecated: str | None, flag: str, old_flag: str) -> str | None:
+    """An option's value given under its name or its deprecated one (old scripts); both at once is an error."""
+    if value is not None and deprecated is not None:
+        raise ConfigError(f"give {flag} only ({old_flag} is its deprecated name)")
+    return deprecated if value is None else value

@@ -223,3 +223,9 @@ def test_bench_options_keep_their_syntax(monkeypatch, tmp_path):
                                    serve_policy=False)
     result = CliRunner().invoke(bench_app, ["eval", "s", "--policy", "replay", "-o", "r", "--max-steps", "0"])
     assert result.exit_code == 2 and result.output.strip() == "error: --max-steps must be at least 1, got 0"
+    # --types with --subsets is one line in every command that still takes it
+    both, said = ["--subsets", "lang", "--types", "vgr"], "error: give --subsets only (--types is its deprecated name)"
+    for args in (["build", "src", "-o", "suite"], ["eval", "s", "--policy", "replay", "-o", "r"],
+                 ["show", "s", "-n", "0", "-o", "x.png"]):
+        result = CliRunner().invoke(bench_app, [*args, *both])
+        assert result.exit_code == 2 and result.output.strip() == said, (args, result.output)
