@@ -13,7 +13,6 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TaskProgressC
 
 from cli.failures import is_data_failure, one_line
 from oe_data.errors import ConfigError, OEWarning
-from oe_data.pairs import parse_pairs  # noqa: F401  (cli.data parses --fraction with it)
 
 console = Console(stderr=True)  # progress, warnings and errors
 out_console = Console()  # tables and results (stdout)

@@ -8,13 +8,13 @@ from typing import Optional
 import typer
 from rich.table import Table
 
-from cli.common import guarded, make_app, out_console, parse_pairs, progress_bar, split_list
+from cli.common import guarded, make_app, out_console, progress_bar, split_list
 from cli.data_objects import objects_app
 from cli.data_preview import preview
 from cli.options import Opt, Values, from_dataclasses
-from oe_data.config import ConvertConfig
+from oe_data.config import SUBSETS, ConvertConfig
 from oe_data.convert import RunOptions
-from oe_data.config import SUBSETS
+from oe_data.pairs import parse_pairs
 
 app = make_app("Turn language-annotated robot episodes (CALVIN, LeRobot) into open-ended multimodal instruction "
                "shards.")

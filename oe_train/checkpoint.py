@@ -8,7 +8,7 @@ from pathlib import Path
 
 from oe_data.errors import ConfigError
 from oe_data.shards import files
-from oe_data.shards.files import write_json  # noqa: F401  (the run's JSON files: atomic, fsynced)
+from oe_data.shards.files import TMP_SUFFIX
 
 RUN_JSON = "run.json"  # config, stage, shard fingerprint: written when the run starts
 METRICS = "metrics.jsonl"  # one JSON object per logged step / evaluation
@@ -20,7 +20,6 @@ TRAINER_STATE = "trainer_state.json"  # step, fingerprint, sample options, promp
 OPTIMIZER = "optimizer.pt"
 SCHEDULER = "scheduler.pt"
 RNG = "rng.pt"
-TMP_SUFFIX = ".tmp"
 
 
 def checkpoint_dir(run: Path, step: int) -> Path:
@@ -52,11 +51,6 @@ def resolve(path: str | Path) -> Path:
     if found is None:
         raise ConfigError("holds no checkpoint (no checkpoints/step-*/trainer_state.json)", path)
     return found
-
-
-def commit(tmp: Path, final: Path) -> None:
-    """Move a fully written checkpoint folder into place, fsynced (a crash leaves only the .tmp folder)."""
-    files.commit(tmp, final)
 
 
 def prune(run: Path, keep: int) -> None:

@@ -16,6 +16,7 @@ from typing import Callable
 
 import numpy as np
 
+from oe_data.shards.files import TMP_SUFFIX, commit, write_json
 import oe_train.checkpoint as checkpoint
 import oe_train.model as models
 import oe_train.startup as startup
@@ -131,21 +132,21 @@ def _save(r: _Run, step: int) -> None:
     if not s.accelerator.is_main_process:
         return
     final = checkpoint.checkpoint_dir(s.run, step)
-    tmp = final.with_name(final.name + checkpoint.TMP_SUFFIX)
+    tmp = final.with_name(final.name + TMP_SUFFIX)
     tmp.mkdir(parents=True, exist_ok=True)
     models.save(models.Loaded(s.accelerator.unwrap_model(opt.model), start.loaded.processor), tmp)
     if start.action_tok is not None:
         start.action_tok.save(tmp / checkpoint.ACTION_TOKENIZER)
     if r.baselines is not None:
-        checkpoint.write_json(tmp / BASELINES_JSON, r.baselines)
+        write_json(tmp / BASELINES_JSON, r.baselines)
     torch.save(opt.optimizer.state_dict(), tmp / checkpoint.OPTIMIZER)
     torch.save(opt.scheduler.state_dict(), tmp / checkpoint.SCHEDULER)
     torch.save(startup.rng_state(), tmp / checkpoint.RNG)
-    checkpoint.write_json(tmp / checkpoint.TRAINER_STATE, {
+    write_json(tmp / checkpoint.TRAINER_STATE, {
         "step": step, "draws": step * r.data.per_step, "stage": s.cfg.stage, "fingerprint": s.train_set.fingerprint,
         "prompt_style": start.encoder.format.style, "sample_options": _options(r).__dict__,
         "subsets": sorted(r.data.sources.counts), "config": s.cfg.to_dict()})
-    checkpoint.commit(tmp, final)
+    commit(tmp, final)  # a crash leaves only the .tmp folder
     checkpoint.prune(s.run, s.cfg.keep_checkpoints)
 
 
@@ -169,7 +170,7 @@ def _final_eval(r: _Run, step: int) -> dict:
     report["baselines_fitted_on"] = r.baselines["fitted_on"]
     report["shards"] = str(s.val_path)
     report["step"] = step
-    checkpoint.write_json(s.run / checkpoint.EVAL_JSON, report)
+    write_json(s.run / checkpoint.EVAL_JSON, report)
     _log(s.run, {"step": step, "split": "validation",
                  **{k: v for k, v in report["overall"].items() if k not in ("baselines", "beats")}})
     return report

@@ -16,6 +16,7 @@ import numpy as np
 
 from oe_data import outdir
 from oe_data.errors import ConfigError
+from oe_data.shards.files import write_json
 import oe_train.checkpoint as checkpoint
 import oe_train.model as models
 from oe_train.action_tokenizer import ActionTokenizer
@@ -65,8 +66,7 @@ def create_run(cfg: TrainConfig, fingerprint: str, defaults: dict) -> None:
     """Create the run directory with its run.json (config, shard fingerprint, the defaults that were used)."""
     run = Path(cfg.out)
     run.mkdir(parents=True, exist_ok=True)
-    checkpoint.write_json(run / checkpoint.RUN_JSON, {"config": cfg.to_dict(), "fingerprint": fingerprint,
-                                                      "defaults": defaults})
+    write_json(run / checkpoint.RUN_JSON, {"config": cfg.to_dict(), "fingerprint": fingerprint, "defaults": defaults})
 
 
 def rng_state() -> dict:
