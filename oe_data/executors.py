@@ -146,7 +146,17 @@ class SerialExecutor:
             close()  # what the factory built here (an env, a policy connection) goes with the executor
 
 
-class PoolExecutor(SerialExecutor):
+class _BoundedMaps:
+    """map and map_unordered over an executor's `_bounded(fn, items, ordered)`."""
+
+    def map_unordered(self, fn: Callable, items: Iterable) -> Iterator:
+        return self._bounded(fn, items, False)
+
+    def map(self, fn: Callable, items: Iterable) -> Iterator:
+        return (result for _item, result in self._bounded(fn, items, True))
+
+
+class PoolExecutor(_BoundedMaps, SerialExecutor):
     """A process pool with at most 2 x workers jobs in flight; each process builds its state once.
 
     Processes are spawned (a fresh interpreter) unless start="fork": then they begin as copies of the driver, with
@@ -176,16 +186,9 @@ class PoolExecutor(SerialExecutor):
                            lambda futures: wait(futures, return_when=FIRST_COMPLETED)[0],
                            lambda future: future.result(), items, self.window, ordered)
 
-    def map_unordered(self, fn: Callable, items: Iterable) -> Iterator:
-        return self._bounded(fn, items, False)
-
-    def map(self, fn: Callable, items: Iterable) -> Iterator:
-        return (result for _item, result in self._bounded(fn, items, True))
-
     def warm(self) -> None:
         # The pool starts processes on demand: one job per worker, submitted together, starts them all at once.
-        for future in [self._submit(_touch, None) if self.factory else self.pool.submit(int)
-                       for _ in range(self.workers)]:
+        for future in [self._submit(_touch, None) for _ in range(self.workers)]:
             future.result()
 
     def close(self) -> None:
@@ -193,13 +196,13 @@ class PoolExecutor(SerialExecutor):
         self._relay.close()
 
 
-class RayExecutor:
+class RayExecutor(_BoundedMaps):
     """The same jobs as Ray tasks, or (with a state) handed to one actor per worker; ray is imported only here."""
 
     def __init__(self, workers: int, address: str | None, state: Factory | None = None):
         self._session = ExitStack()
         self.ray = self._session.enter_context(ray_session(address, workers))
-        self.factory, self.window = state, 2 * max(workers, 1)
+        self.window = 2 * max(workers, 1)
         self.workers, self.actors = workers, []
         if state is not None:
             # Actors beyond the cluster's CPUs would stay pending forever, and the jobs handed to them with them.
@@ -234,12 +237,6 @@ class RayExecutor:
         # One job per actor at a time: the window is the actor count, so a submit always finds an idle actor.
         return bounded_map(submit, wait_one, result, items, len(self.actors), ordered)
 
-    def map_unordered(self, fn: Callable, items: Iterable) -> Iterator:
-        return self._bounded(fn, items, False)
-
-    def map(self, fn: Callable, items: Iterable) -> Iterator:
-        return (result for _item, result in self._bounded(fn, items, True))
-
     def warm(self) -> None:
         for reply in self.ray.get([a.run.remote(_touch) for a in self.actors]):
             _unwrap(reply)
@@ -258,14 +255,16 @@ class _RayWorker:
         _init_worker(factory=factory)
 
     def run(self, fn: Callable, *args):
-        try:
-            return "ok", _with_state(fn, *args)
-        except OEError as exc:  # keep the one-line user error intact across the Ray boundary
-            return "error", exc
+        return _reply(_with_state, fn, *args)
 
 
 def _run_in_ray(fn: Callable, *args):
     _init_worker()
+    return _reply(fn, *args)
+
+
+def _reply(fn: Callable, *args) -> tuple[str, Any]:
+    """("ok", fn(*args)), or ("error", the OEError): the one-line user error crosses the Ray boundary intact."""
     try:
         return "ok", fn(*args)
     except OEError as exc:

@@ -58,15 +58,15 @@ def is_complete(spec: JobSpec) -> bool:
     return True
 
 
-def read_frame_rows(source: Source, frames: np.ndarray, config: ConvertConfig, job: int = -1, on_error: str = "fail",
-                    skipped: list[dict] | None = None) -> dict[str, list]:
+def read_frame_rows(source: Source, frames: np.ndarray, config: ConvertConfig, job: int, on_error: str,
+                    skipped: list[dict]) -> dict[str, list]:
     """Stream the frames once (source.iter_frames) and encode each image once (schema.frame_to_row), per column.
 
     With on_error "skip" a frame the source cannot read is left out and listed in `skipped` (on_error.py)."""
     columns: dict[str, list] = defaultdict(list)
     cameras = [c.name for c in source.cameras]
     vectors = [v.name for v in source.vectors]
-    for fid, arrays in readable_frames(source, frames, (*cameras, *vectors), on_error, [] if skipped is None else skipped):
+    for fid, arrays in readable_frames(source, frames, (*cameras, *vectors), on_error, skipped):
         frames_done(job)
         frame = Frame(fid, source.episode_of(fid).index, source.scene_of(fid),
                       {c: arrays[c] for c in cameras}, {v: arrays[v] for v in vectors})

@@ -106,9 +106,14 @@ def read_table(path: Path) -> pa.Table:
                          "(oe-data verify checks a whole shard set)", path) from None
 
 
+def json_text(obj: object) -> str:
+    """The bytes every JSON file here is written as: indented, sorted keys (the same data gives the same file)."""
+    return json.dumps(obj, indent=1, sort_keys=True) + "\n"
+
+
 def write_json(path: Path, obj: object) -> None:
-    """Write `obj` atomically as indented JSON with sorted keys."""
-    write_text(path, json.dumps(obj, indent=1, sort_keys=True) + "\n")
+    """Write `obj` atomically as json_text."""
+    write_text(path, json_text(obj))
 
 
 def file_entry(path: Path, rows: int) -> dict:

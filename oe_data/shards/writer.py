@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import pyarrow as pa
@@ -11,13 +10,8 @@ from oe_data import layout
 from oe_data.errors import ShardError
 from oe_data.records import Sample
 from oe_data.schema import SAMPLES, crops_table, frames_table, samples_table
-from oe_data.shards.files import file_entry, write_json, write_table, write_text
+from oe_data.shards.files import file_entry, json_text, write_json, write_table, write_text
 from oe_data.shards.manifest import build_manifest
-
-
-def manifest_text(manifest: dict) -> str:
-    """The manifest's bytes on disk (sorted keys: the same data gives the same file)."""
-    return json.dumps(manifest, indent=1, sort_keys=True) + "\n"
 
 
 class ShardSetWriter:
@@ -46,9 +40,9 @@ class ShardSetWriter:
             raise ShardError("a samples part must have the samples schema", self.root / layout.sample_part(subset, job))
         return self._table(layout.sample_part(subset, job), table)
 
-    def objects(self, crops, job: int = 0) -> dict:
+    def objects(self, crops) -> dict:
         """The object bank's part (records.Crop rows; one part, written before the jobs)."""
-        return self._table(layout.objects_part(job), crops_table(crops))
+        return self._table(layout.objects_part(0), crops_table(crops))
 
     def mcap(self, job: int, columns: dict[str, list], samples: list[Sample], source, image_codec: str,
              config_digest: str) -> dict:
@@ -73,7 +67,7 @@ class ShardSetWriter:
         manifest = build_manifest(records=records, **sections)
         self._check_parts(manifest)
         path = self.root / layout.MANIFEST
-        text = manifest_text(manifest)
+        text = json_text(manifest)
         if path.exists():
             if path.read_text() == text:
                 return manifest
