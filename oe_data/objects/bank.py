@@ -29,7 +29,6 @@ from oe_data.objects import filters
 from oe_data.objects.filters import PoolConfig
 from oe_data.objects.pool import ObjectPool
 from oe_data.records import Crop  # noqa: F401 - re-exported: the record lives with the others
-from oe_data.schema import OBJECTS, crops_table  # noqa: F401
 from oe_data.shards.files import read_table, write_table
 from oe_data.shards.writer import ShardSetWriter
 from oe_data.sources.protocol import NO_SCENE

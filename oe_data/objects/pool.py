@@ -5,7 +5,7 @@ Its images are the crops of a shard set's bank, a suite's crops, renders or user
 
 from __future__ import annotations
 
-from collections import Counter, defaultdict
+from collections import defaultdict
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any, Protocol
@@ -107,12 +107,6 @@ class ObjectPool:
     def merged(self, other: "ObjectPool", objects: Iterable[str]) -> "ObjectPool":
         """This pool plus `other`'s images of `objects` (after this pool's)."""
         return ObjectPool([*self.crops, *(i for o in objects for i in other.items(o))], self._vocabulary)
-
-    def counts(self) -> dict[str, dict[str, int]]:
-        out: dict[str, Counter] = defaultdict(Counter)
-        for item in self.crops:
-            out[item.object][item.status] += 1
-        return {obj: dict(c) for obj, c in sorted(out.items())}
 
     def summary(self) -> dict:
         """Per object: how many usable images and where they came from (for a suite's manifest)."""

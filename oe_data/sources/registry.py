@@ -59,9 +59,6 @@ class Opened:
     splits: dict[str, Source]
     is_root: bool
 
-    def ref(self, name: str) -> SourceRef:
-        return SourceRef.of(self.splits[name])
-
 
 def kind_of(path: str | Path) -> str | None:
     """The kind of source at `path`, or None when no registered source recognises it."""

@@ -128,6 +128,3 @@ def gripper_camera(robot_obs) -> Camera:
 def project(points_xyz, scene: str) -> np.ndarray:
     """World points (..., 3) -> continuous pixel coordinates (..., 2) of `scene`'s 200x200 static image."""
     return static_camera(scene).project(points_xyz)
-
-
-# -- block slots -------------------------------------------------------------------------------
