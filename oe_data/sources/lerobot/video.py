@@ -29,7 +29,7 @@ class VideoCursor:
         # different sizes alternate, which costs more than the decode itself.
         self._reformatter = VideoReformatter()
 
-    def _open(self, path: Path) -> None:
+    def _open(self, path: Path, t: float) -> None:
         self.close()
         try:
             self._container = av.open(str(path))
@@ -39,7 +39,8 @@ class VideoCursor:
         except (av.FFmpegError, IndexError) as exc:
             raise SourceError(f"cannot be opened as a video ({exc})", path) from None
         self._path = path
-        self._restart(None)
+        # A job starting inside a file decodes from the keyframe before t, not from the file's start.
+        self._restart(t if t > SEEK_AHEAD_S else None)
 
     def _restart(self, t: float | None) -> None:
         if t is not None:
@@ -62,9 +63,7 @@ class VideoCursor:
     def frame(self, path: Path, t: float, index: int) -> np.ndarray:
         """The (h, w, 3) uint8 frame of `path` within tolerance of `t` seconds (`index` names it in errors)."""
         if path is not self._path and path != self._path:
-            self._open(path)
-            if t > SEEK_AHEAD_S:  # a job starting inside a file: from the keyframe before t, not the file's start
-                self._restart(t)
+            self._open(path, t)
         elif self._current is not None and (t < self._current[0] - self.tolerance_s or t > self._current[0] + SEEK_AHEAD_S):
             self._restart(t)
         while self._current is None or self._current[0] < t - self.tolerance_s:
