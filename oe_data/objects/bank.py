@@ -84,12 +84,18 @@ def bank_vocabulary(split, config: ConvertConfig) -> Vocabulary:
     return Vocabulary(extract_vocabulary(w.text for w in split.windows))
 
 
-def read_frame(split, frame: int) -> dict[str, np.ndarray]:
-    """The bank's camera, the vectors the scene model reads and its depth image where the source has one."""
-    model = split.scene_model
+def frame_reader(split, model, camera: str) -> Callable[[list[int]], list[dict[str, np.ndarray]]]:
+    """Reads a batch of sorted unique frames: the bank's `camera`, and with the split's scene `model` the vectors
+    it reads and its depth image where the source has one. Without a model the batch is streamed (iter_frames:
+    a LeRobot video is decoded once through the batch, not from a keyframe per frame)."""
     if model is None:
-        return split.read(frame, (bank_camera(split),))
-    return split.read(frame, (model.camera, *model.vectors), optional=(model.depth,) if model.depth else ())
+        def stream(frames: list[int]) -> list[dict[str, np.ndarray]]:
+            read = dict(split.iter_frames(frames, (camera,)))
+            return [read[f] for f in frames]
+
+        return stream
+    keys, optional = (model.camera, *model.vectors), ((model.depth,) if model.depth else ())
+    return lambda frames: [split.read(f, keys, optional=optional) for f in frames]
 
 
 def judge(det: Detection, image: np.ndarray, arrays: dict, context: FrameContext, model, refs: dict | None,
@@ -119,13 +125,15 @@ def judge(det: Detection, image: np.ndarray, arrays: dict, context: FrameContext
 
 def detect_crops(split, frames: Sequence[int], objects: Sequence[str], detector: Detector, cfg: PoolConfig,
                  kept: dict[str, list[np.ndarray]], filtered: Counter, progress=None) -> list[Crop]:
-    """Crops of `objects` in `frames`; `kept` (thumbnails per object) and `filtered` carry over between calls."""
+    """Crops of `objects` in `frames` (sorted, unique); `kept` (thumbnails per object) and `filtered` carry over
+    between calls."""
     open_vocabulary = detector.name in OPEN_VOCABULARY
-    model, camera = split.scene_model, bank_camera(split)
+    model, camera = split.scene_model, bank_camera(split)  # once: a CALVIN split builds its model per access
+    read = frame_reader(split, model, camera)
     crops = []
     for i in range(0, len(frames), cfg.batch_size):
         batch = list(frames[i : i + cfg.batch_size])
-        arrays = [read_frame(split, f) for f in batch]
+        arrays = read(batch)
         contexts = [FrameContext(f, split.scene_of(f), a.get("scene_obs"), a.get("robot_obs")) for f, a in zip(batch, arrays)]
         rgb = [a[camera] for a in arrays]
         found = detector.detect(rgb, objects, contexts)
