@@ -104,18 +104,23 @@ def crowded(box: tuple[float, float, float, float], obj: str, refs: dict[str, Bo
     for name, ref in refs.items():
         if name == obj or not ref.visible or ref.area > cfg.crowd_area * area:
             continue
-        w = min(x1, ref.x1) - max(x0, ref.x0)
-        h = min(y1, ref.y1) - max(y0, ref.y0)
+        inter = _intersection(box, ref)
         # A box lying (almost) wholly inside this one is a part of the object (a handle) or sits on it.
-        if w > 0 and h > 0 and w * h < 0.8 * ref.area and w * h / area > cfg.max_crowding:
+        if inter > 0 and inter < 0.8 * ref.area and inter / area > cfg.max_crowding:
             return True
     return False
+
+
+def _intersection(box: tuple[float, float, float, float], ref: Box) -> float:
+    """Area of the overlap of a detected box and a scene model's box (0 when they do not meet)."""
+    x0, y0, x1, y1 = box
+    return max(min(x1, ref.x1) - max(x0, ref.x0), 0.0) * max(min(y1, ref.y1) - max(y0, ref.y0), 0.0)
 
 
 def iou(box: tuple[float, float, float, float], ref: Box) -> float:
     """Intersection over union of a detected box and a scene model's box."""
     x0, y0, x1, y1 = box
-    inter = max(min(x1, ref.x1) - max(x0, ref.x0), 0.0) * max(min(y1, ref.y1) - max(y0, ref.y0), 0.0)
+    inter = _intersection(box, ref)
     union = max(x1 - x0, 0.0) * max(y1 - y0, 0.0) + ref.area - inter
     return inter / union if union > 0 else 0.0
 

@@ -134,7 +134,11 @@ def load_vocabulary(path: str | None = None, base: Mapping[str, Sequence[str]] |
     """`base` (the source's vocabulary, its object names' `aliases`; both default_...() when base is None),
     extended by the user's JSON file at `path`."""
     if base is None:
-        base, aliases = default_vocabulary(), default_aliases() if aliases is None else aliases
+        base = default_vocabulary()
+        if aliases is None:
+            aliases = default_aliases()
     if path is None:
         return Vocabulary(base)
-    return Vocabulary(merge(base, read_vocabulary_file(path, aliases or {})))
+    if aliases is None:  # a given base without aliases has none (not read_vocabulary_file's default, CALVIN's)
+        aliases = {}
+    return Vocabulary(merge(base, read_vocabulary_file(path, aliases)))
