@@ -51,7 +51,6 @@ class Sample:
         return [s.frame for s in self.instruction if s.frame is not None]
 
 
-
 @dataclass(frozen=True)
 class Crop:
     """One object crop of the object bank (objects/part-*.arrow): a PNG crop and where it came from."""

@@ -223,7 +223,6 @@ def copy_bank(source: Path, out: Path) -> dict[str, dict]:
 # -- reading ----------------------------------------------------------------------------------------
 
 
-
 def read_objects(path: Path) -> pa.Table:
     if not Path(path).exists():
         raise ShardError("object bank is missing (build it with a conversion that includes vos)", path)

@@ -151,4 +151,3 @@ def reject(root: str | Path, crop_ids: Sequence[str]) -> list[str]:
 def status_counts(root: str | Path) -> dict[str, int]:
     counts = Counter(c.status for c in read_crops(root))
     return {s: counts[s] for s in STATUSES}
-

@@ -59,4 +59,3 @@ def canonical_object(name: str) -> str | None:
 
 def scene_facts(scene: str) -> dict:
     return facts()["scenes"][scene_name(scene)]
-

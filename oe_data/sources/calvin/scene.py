@@ -40,6 +40,7 @@ from oe_data.sources.calvin.names import (  # noqa: F401 (re-exported)
     scene_name,
 )
 
+
 def block_slots(scene: str) -> dict[str, slice]:
     """Colour -> scene_obs slice of that block's pose, in `scene`'s own slot order (A and C differ from B/D)."""
     blocks = scene_facts(scene)["blocks"]

@@ -261,7 +261,6 @@ class CalvinSplit:
             raise SourceError(f"is corrupt or truncated ({type(exc).__name__}: {exc})", path, frame) from None
         return out
 
-
     def iter_frames(self, frames: Sequence[int], keys: Sequence[str] | None = None) -> Iterator[tuple[int, dict[str, np.ndarray]]]:
         """(frame, arrays) for `frames` in order: each frame file opened and decompressed once."""
         keys = tuple(FRAME_KEYS) if keys is None else tuple(keys)
