@@ -109,7 +109,7 @@ class ConvertConfig:
 
     def validate(self) -> "ConvertConfig":
         """What needs a look-up (detector names, the vocabulary file): called before any output exists. The detector's
-        weights are checked with the source (oe_data.convert.unavailable)."""
+        weights are checked with the source (oe_data.resources, why_unavailable)."""
         from oe_data.detect.registry import DETECTORS, OPEN_VOCABULARY
         from oe_data.subsets.phrases import read_vocabulary_file
 

@@ -17,17 +17,17 @@ from oe_data import layout, on_error, outdir
 from oe_data.environment import environment
 from oe_data.outdir import remove_own_temporaries
 from oe_data.config import ConvertConfig
-from oe_data.detect.registry import OPEN_VOCABULARY, check_model
 from oe_data.errors import ConfigError, OEWarning
 from oe_data.executors import make_executor
 from oe_data.job import JobSpec, is_complete, run_job
 from oe_data.plan import Plan, make_plan
 from oe_data.progress import listening
-from oe_data.resources import check_resources, prepare_resources
+from oe_data.resources import check_resources, prepare_resources, why_unavailable
 from oe_data.shards.manifest import load_manifest
 from oe_data.shards.writer import ShardSetWriter
 from oe_data.sources.protocol import Source
 from oe_data.sources.registry import SourceRef, open_source
+from oe_data.subsets import registry
 
 # progress(event, split, advance, total): "plan" | "frames" | "done"
 Progress = Callable[[str, str, int, int], None]
@@ -64,28 +64,14 @@ def make_jobs(split: Source, plan: Plan, out: Path, config: ConvertConfig, mode:
 
 
 def unavailable(split: Source, config: ConvertConfig) -> dict[str, str]:
-    """Selected subsets this source cannot make with this config, and why (recorded in the manifest's not_built).
-
-    VOS needs object crops: a reused bank (--objects), or a detector that can run over the frames: scene-state
-    needs the source's scene model, an open-vocabulary detector its weights. Weights that cannot be loaded are a
-    ConfigError where the source has a scene model (the user chose the detector over scene-state), else a reason.
-    """
-    if "vos" not in config.subsets or config.objects is not None:
-        return {}
-    kind = split.metadata()["kind"]
-    if config.detector not in OPEN_VOCABULARY:
-        if split.scene_model is not None:
-            return {}
-        return {"vos": f"the scene-state detector needs a simulator scene model and this {kind} source has none; "
-                       "VOS here takes an open-vocabulary detector with weights (--detector owlv2|grounding-dino "
-                       "--detector-model PATH)"}
-    try:
-        check_model(config.detector, config.detector_model)
-    except ConfigError as exc:
-        if split.scene_model is not None:
-            raise
-        return {"vos": f"no {config.detector} weights to run ({exc}); give --detector-model PATH"}
-    return {}
+    """Selected subsets this source cannot make with this config, and why (recorded in the manifest's not_built):
+    the first resource a subset needs that cannot be prepared from this source (resources.why_unavailable)."""
+    why = {}
+    for subset in config.subsets:
+        reason = next((r for name in registry.get(subset).needs if (r := why_unavailable(name, split, config))), None)
+        if reason is not None:
+            why[subset] = reason
+    return why
 
 
 def convert_split(

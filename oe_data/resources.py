@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from oe_data.config import ConvertConfig
+from oe_data.errors import ConfigError
 from oe_data.subsets import registry
 
 
@@ -27,6 +28,29 @@ def _prepare_objects(split, out: Path, config: ConvertConfig, progress=None) -> 
     if config.objects is not None:
         return copy_bank(Path(config.objects), out)
     return build_bank(split, out, config, progress=progress)
+
+
+def _objects_unavailable(split, config: ConvertConfig) -> str | None:
+    """Why no object crops can be made: they need a reused bank (--objects), or a detector that can run over the
+    frames: scene-state needs the source's scene model, an open-vocabulary detector its weights. Weights that cannot
+    be loaded are a ConfigError where the source has a scene model (the user chose the detector over scene-state)."""
+    from oe_data.detect.registry import OPEN_VOCABULARY, check_model
+
+    if config.objects is not None:
+        return None
+    if config.detector not in OPEN_VOCABULARY:
+        if split.scene_model is not None:
+            return None
+        return (f"the scene-state detector needs a simulator scene model and this {split.metadata()['kind']} source "
+                "has none; VOS here takes an open-vocabulary detector with weights (--detector owlv2|grounding-dino "
+                "--detector-model PATH)")
+    try:
+        check_model(config.detector, config.detector_model)
+    except ConfigError as exc:
+        if split.scene_model is not None:
+            raise
+        return f"no {config.detector} weights to run ({exc}); give --detector-model PATH"
+    return None
 
 
 def _load_objects(out: Path, config: ConvertConfig, split=None) -> Any:
@@ -48,10 +72,12 @@ class Resource:
     load: Callable[[Path, ConvertConfig, Any], Any]  # worker side: (out, config, the job's source)
     check: Callable[[ConvertConfig], None] | None = None
     prepare: Callable[..., dict[str, dict]] | None = None  # driver side; returns shard entries written
+    # Why this source cannot give it with this config (its subsets are then not built), or None.
+    unavailable: Callable[[Any, ConvertConfig], str | None] | None = None
 
 
 RESOURCES = {
-    "objects": Resource(_load_objects, _check_objects, _prepare_objects),
+    "objects": Resource(_load_objects, _check_objects, _prepare_objects, _objects_unavailable),
     "text_renderer": Resource(_load_text_renderer),
 }
 
@@ -62,6 +88,12 @@ def needed(config: ConvertConfig) -> list[str]:
     for subset in config.subsets:
         out += [name for name in registry.get(subset).needs if name not in out]
     return out
+
+
+def why_unavailable(name: str, split, config: ConvertConfig) -> str | None:
+    """Why resource `name` cannot be prepared from `split` with `config`, or None."""
+    check = RESOURCES[name].unavailable
+    return None if check is None else check(split, config)
 
 
 def check_resources(config: ConvertConfig) -> None:
