@@ -12,13 +12,14 @@ from oe_data.errors import ConfigError
 def load_run_policy(run_dir: str, device: str | None = None) -> "OEVLAAdapter":
     try:
         from oe_train.policy import OEVLAPolicy
+        from oe_train.spec import CALVIN_ACTION, CALVIN_ACTION_DIM
     except ImportError as exc:
         raise ConfigError(f"a run directory policy needs the trainer ({exc}): pip install 'oe-vla[train]'") from None
     policy = OEVLAPolicy.load(run_dir, device=device)
     tok = policy.action_tokenizer
-    if (tok.action, tok.dim) != ("rel_actions", 7):  # the CALVIN simulator steps on CALVIN's relative actions
+    if (tok.action, tok.dim) != (CALVIN_ACTION, CALVIN_ACTION_DIM):  # the simulator steps on CALVIN's relative actions
         raise ConfigError(f"the run acts in '{tok.action}' ({tok.dim} dims); the CALVIN evaluator needs a run "
-                          "trained on CALVIN's rel_actions (7)", run_dir)
+                          f"trained on CALVIN's {CALVIN_ACTION} ({CALVIN_ACTION_DIM})", run_dir)
     return OEVLAAdapter(policy)
 
 

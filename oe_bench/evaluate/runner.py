@@ -132,7 +132,7 @@ def run_evaluation(sequences: Sequence[SequenceSpec], subsets: Sequence[str], en
         with ExitStack() as stack:
             executor, served = _open_executor(stack, env_factory, policy_factory, rollout, options, out)
             timing["policy_server"] = served
-            timing["workers"] = getattr(executor, "workers", options.workers)
+            timing["workers"] = executor.workers
             if options.calibrate_steps > 0:
                 estimate = _estimate(executor, items, timing["workers"], rollout, options.calibrate_steps)
                 timing["estimate"] = estimate.to_dict()
