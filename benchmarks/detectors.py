@@ -21,6 +21,7 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from benchmarks.timing import best  # noqa: E402
 from oe_data.config import ConvertConfig  # noqa: E402
 from oe_data.detect.base import FrameContext  # noqa: E402
 from oe_data.detect.registry import make_detector  # noqa: E402
@@ -39,12 +40,7 @@ def load_frames(split: CalvinSplit, n: int):
 
 def fps(detector, images, contexts, objects, repeat: int = 3) -> float:
     detector.detect(images[:2], objects, contexts[:2])  # warm-up (lazy init, allocator)
-    best = float("inf")
-    for _ in range(repeat):
-        t = time.perf_counter()
-        detector.detect(images, objects, contexts)
-        best = min(best, time.perf_counter() - t)
-    return len(images) / best
+    return len(images) / best(lambda: detector.detect(images, objects, contexts), repeat)
 
 
 def tiny(name: str, device: str, tmp: Path):

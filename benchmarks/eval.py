@@ -26,6 +26,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from benchmarks.timing import write_report  # noqa: E402
 from oe_bench.evaluate.estimate import Estimate, duration  # noqa: E402
 from oe_bench.evaluate.rollout import RolloutConfig, SequenceSpec, SubtaskSpec  # noqa: E402
 from oe_bench.evaluate.runner import RunOptions, run_evaluation  # noqa: E402
@@ -285,7 +286,7 @@ def main() -> None:
         for row in res["full_run_no_policy"]:
             print(f"  {row['cores']:>3} cores: {row['realistic']:>8} realistic, {row['worst']:>8} worst case")
     if args.json:
-        args.json.write_text(json.dumps(res, indent=1, default=float) + "\n")
+        write_report(args.json, res)
 
 
 if __name__ == "__main__":

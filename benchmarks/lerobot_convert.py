@@ -25,16 +25,12 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-import av  # noqa: E402
-from av.video.reformatter import VideoReformatter  # noqa: E402
-
 from benchmarks.fresh import run_fresh  # noqa: E402
-from benchmarks.lerobot_decode import fixture  # noqa: E402
+from benchmarks.lerobot_decode import add_dataset_options, fixture, video_floor_seconds  # noqa: E402
+from benchmarks.timing import least_each  # noqa: E402
 from fixtures.generate_lerobot import generate  # noqa: E402
-from oe_data import images  # noqa: E402
-from oe_data.config import ConvertConfig  # noqa: E402
+from oe_data.config import SUBSETS, ConvertConfig  # noqa: E402
 from oe_data.convert import convert  # noqa: E402
-from oe_data.config import SUBSETS  # noqa: E402
 from oe_data.shards.reader import ShardSet  # noqa: E402
 
 CONFIG = ConvertConfig(subsets=("lang", "vdl", "vgr"), fractions={s: 1.0 for s in SUBSETS}, segment_length=32)
@@ -44,16 +40,6 @@ def convert_seconds(root: Path, out: Path) -> float:
     shutil.rmtree(out, ignore_errors=True)
     t = time.perf_counter()
     convert(root, out, CONFIG)
-    return time.perf_counter() - t
-
-
-def floor_seconds(root: Path) -> float:
-    t = time.perf_counter()
-    for path in sorted((root / "videos").rglob("*.mp4")):
-        reformatter = VideoReformatter()
-        with av.open(str(path)) as container:
-            for frame in container.decode(container.streams.video[0]):
-                images.encode(reformatter.reformat(frame, format="rgb24").to_ndarray())
     return time.perf_counter() - t
 
 
@@ -75,11 +61,9 @@ def peak_rss_mb(root: Path, out: Path) -> float:
 
 def measure(root: Path, tmp: Path, frames: int, repeat: int) -> dict:
     """Best-of-`repeat` conversion, floor and shard read of one dataset, and its conversion's peak RSS."""
-    best = {"convert": float("inf"), "floor": float("inf"), "read": float("inf")}
-    for _ in range(repeat):  # interleaved, so that machine noise hits every variant alike
-        best["convert"] = min(best["convert"], convert_seconds(root, tmp / "out"))
-        best["floor"] = min(best["floor"], floor_seconds(root))
-        best["read"] = min(best["read"], read_seconds(tmp / "out"))
+    best = least_each({"convert": lambda: convert_seconds(root, tmp / "out"),  # read reads what convert wrote
+                       "floor": lambda: video_floor_seconds(root, encode=True),
+                       "read": lambda: read_seconds(tmp / "out")}, repeat)
     return {"frames": frames, "convert_fps": round(frames / best["convert"], 1),
             "floor_fps": round(frames / best["floor"], 1),
             "ratio_convert_vs_floor": round(best["floor"] / best["convert"], 3),
@@ -89,10 +73,7 @@ def measure(root: Path, tmp: Path, frames: int, repeat: int) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--episodes", default="6,12,24,48", help="dataset lengths in episodes, comma-separated")
-    ap.add_argument("--length", type=int, default=65, help="frames per episode")
-    ap.add_argument("--size", type=int, default=128, help="camera width in pixels")
-    ap.add_argument("--repeat", type=int, default=3, help="interleaved repetitions; the best of each is kept")
+    add_dataset_options(ap, "6,12,24,48", "dataset lengths in episodes, comma-separated")
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="oe-lerobot-convert-"))
     try:

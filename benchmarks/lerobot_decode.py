@@ -34,14 +34,17 @@ import pyarrow.parquet as pq  # noqa: E402
 from PIL import Image  # noqa: E402
 
 from benchmarks.fresh import run_fresh  # noqa: E402
+from benchmarks.timing import least_each  # noqa: E402
 from fixtures.generate_lerobot import LeRobotFixture, generate  # noqa: E402
 from oe_data import images  # noqa: E402
 from oe_data.sources.lerobot import LeRobotSource  # noqa: E402
 
 
-def add_dataset_options(ap: argparse.ArgumentParser) -> None:
-    """The generated dataset's size and the repetitions, as both LeRobot benchmarks take them."""
-    ap.add_argument("--episodes", type=int, default=12)
+def add_dataset_options(ap: argparse.ArgumentParser, episodes: int | str = 12,
+                        episodes_help: str | None = None) -> None:
+    """The generated dataset's size and the repetitions, as both LeRobot benchmarks take them (--episodes: an int
+    here, a str default for lerobot_convert.py's comma-separated lengths)."""
+    ap.add_argument("--episodes", type=type(episodes), default=episodes, help=episodes_help)
     ap.add_argument("--length", type=int, default=65, help="frames per episode")
     ap.add_argument("--size", type=int, default=128, help="camera width in pixels")
     ap.add_argument("--repeat", type=int, default=3, help="interleaved repetitions; the best of each is kept")
@@ -121,10 +124,7 @@ def main() -> None:
         frames = args.episodes * args.length
         runs = {"reader_video": lambda: reader_seconds(video), "floor_video": lambda: video_floor_seconds(video),
                 "reader_image": lambda: reader_seconds(image), "floor_image": lambda: image_floor_seconds(image)}
-        best = {k: float("inf") for k in runs}
-        for _ in range(args.repeat):  # interleave, so that machine noise hits every variant alike
-            for key, run in runs.items():
-                best[key] = min(best[key], run())
+        best = least_each(runs, args.repeat)  # each times itself, without opening the source
         long = generate(tmp / "long", fixture("v3-video", args.episodes * 4, args.length, args.size))
         rss = {"x1": peak_rss_mb(video), "x4": peak_rss_mb(long)}
         result = {

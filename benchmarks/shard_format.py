@@ -14,6 +14,7 @@ counts less (the fsyncs' waiting is not in them).
 from __future__ import annotations
 
 import argparse
+import itertools
 import sys
 import tempfile
 import time
@@ -22,7 +23,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from benchmarks.timing import best  # noqa: E402
+from benchmarks.timing import best, best_each  # noqa: E402
 from oe_data import images  # noqa: E402
 from oe_data.config import ConvertConfig  # noqa: E402
 from oe_data.convert import RunOptions, convert  # noqa: E402
@@ -35,13 +36,13 @@ def main() -> None:
     args = parser.parse_args()
     config = ConvertConfig(subsets=("lang", "vdl", "vgr"))
     with tempfile.TemporaryDirectory() as tmp:
-        times: dict[str, list[float]] = {"fail": [], "skip": []}
-        for n in range(3):  # interleaved, so that load from elsewhere falls on both alike
-            for mode in times:
-                t = time.process_time()
-                convert(args.src, Path(tmp) / f"{mode}{n}", config, RunOptions(on_error=mode))
-                times[mode].append(time.process_time() - t)
-        fail, skip = min(times["fail"]), min(times["skip"])
+        def run(mode: str):
+            passes = itertools.count()  # a fresh output folder per pass: fail0, fail1, ...
+            return lambda: convert(args.src, Path(tmp) / f"{mode}{next(passes)}", config, RunOptions(on_error=mode))
+
+        # interleaved, so that load from elsewhere falls on both alike
+        times = best_each({mode: run(mode) for mode in ("fail", "skip")}, 3, time.process_time)
+        fail, skip = times["fail"], times["skip"]
         ds = ShardSet(next(Path(tmp).glob("fail*")))
         ids = [int(i) for i in ds.frame_indices]
         table_rows = {i: ds.frame_row(i, tuple(ds.camera_names)) for i in ids}

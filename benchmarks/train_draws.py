@@ -14,14 +14,13 @@ import argparse
 import os
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
-from benchmarks.timing import write_report  # noqa: E402
+from benchmarks.timing import best_each, write_report  # noqa: E402
 
 
 def main() -> None:
@@ -42,13 +41,14 @@ def main() -> None:
         loaders = {"fixed": ShardExamples(shards, ["vos"], tok),
                    "draw": ShardExamples(shards, ["vos"], tok, draws=ObjectDraws(seed=0))}
         n = loaders["fixed"].count("vos")
-        best = {name: float("inf") for name in loaders}
-        for _ in range(args.passes):
-            for name, loader in loaders.items():
-                t = time.perf_counter()
+
+        def every_item(loader):
+            def run():
                 for item in range(n):
                     loader.example("vos", item, item)
-                best[name] = min(best[name], time.perf_counter() - t)
+            return run
+
+        best = best_each({name: every_item(loader) for name, loader in loaders.items()}, args.passes)
     report = {"items": n, "fixed_items_per_s": n / best["fixed"], "draw_items_per_s": n / best["draw"],
               "draw_over_fixed_time": best["draw"] / best["fixed"]}
     print(f"{n} vos items: fixed {report['fixed_items_per_s']:.0f}/s, draw {report['draw_items_per_s']:.0f}/s, "

@@ -20,7 +20,6 @@ import os
 import shutil
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -29,7 +28,7 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
 import numpy as np  # noqa: E402
 
-from benchmarks.timing import write_report  # noqa: E402
+from benchmarks.timing import best_each, write_report  # noqa: E402
 
 CHUNK = 5
 
@@ -77,13 +76,7 @@ def best_rates(loaders: dict, n_items: int, passes: int) -> dict[str, float]:
     """Each loader's best pass (samples/s); passes are interleaved so that a noisy neighbour hits all alike."""
     for fn in loaders.values():
         fn()  # warm-up: page cache, lazy opens
-    best = {name: 0.0 for name in loaders}
-    for _ in range(passes):
-        for name, fn in loaders.items():
-            t = time.perf_counter()
-            fn()
-            best[name] = max(best[name], n_items / (time.perf_counter() - t))
-    return best
+    return {name: n_items / t for name, t in best_each(loaders, passes).items()}
 
 
 def main() -> None:
