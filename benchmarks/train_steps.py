@@ -87,9 +87,8 @@ def main() -> None:
     args = _args()
     import torch
 
-    from oe_data.config import ConvertConfig
+    from oe_data.config import SUBSETS, ConvertConfig
     from oe_data.convert import convert
-    from oe_data.config import SUBSETS
 
     torch.set_num_threads(args.threads)
     tmp = Path(tempfile.mkdtemp(prefix="bench-steps-"))

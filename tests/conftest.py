@@ -97,9 +97,8 @@ def calvin_env_installed() -> None:
 @pytest.fixture(scope="session")
 def sim_mini_shards(sim_mini, tmp_path_factory) -> Path:
     """sim_mini converted once per session with every window in every subset: a root with training/ + validation/."""
-    from oe_data.config import ConvertConfig
+    from oe_data.config import SUBSETS, ConvertConfig
     from oe_data.convert import convert
-    from oe_data.config import SUBSETS
 
     root = tmp_path_factory.mktemp("sim-mini-shards") / "shards"
     convert(sim_mini, root, ConvertConfig(fractions={s: 1.0 for s in SUBSETS}))
@@ -109,9 +108,8 @@ def sim_mini_shards(sim_mini, tmp_path_factory) -> Path:
 @pytest.fixture(scope="session")
 def fixture_shards(tmp_path_factory) -> Path:
     """The committed fixture converted once per session with every window in every subset (training/ + validation/)."""
-    from oe_data.config import ConvertConfig
+    from oe_data.config import SUBSETS, ConvertConfig
     from oe_data.convert import convert
-    from oe_data.config import SUBSETS
 
     root = tmp_path_factory.mktemp("fixture-shards") / "shards"
     convert(FIXTURE, root, ConvertConfig(fractions={s: 1.0 for s in SUBSETS}))

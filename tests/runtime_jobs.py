@@ -21,7 +21,7 @@ class Counter:
     """A worker state that records which process built it."""
 
     def __init__(self, offset: int):
-        self.offset, self.pid, self.jobs = offset, os.getpid(), 0
+        self.offset, self.pid = offset, os.getpid()
 
 
 def make_counter(offset: int = 100) -> Counter:
@@ -29,5 +29,4 @@ def make_counter(offset: int = 100) -> Counter:
 
 
 def with_state(state: Counter, x: int) -> tuple[int, int, int]:
-    state.jobs += 1
     return state.offset + x, state.pid, id(state)

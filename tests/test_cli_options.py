@@ -17,9 +17,8 @@ from cli.train import train_app
 from oe_bench.build_config import BuildConfig
 from oe_bench.evaluate.runner import EvalConfig
 from oe_bench.evaluate.runner import RunOptions as EvalRunOptions
-from oe_data.config import ConvertConfig
+from oe_data.config import SUBSETS, ConvertConfig
 from oe_data.convert import RunOptions
-from oe_data.config import SUBSETS
 from oe_train.config import TrainConfig
 
 # types / deprecated_types: the hidden, deprecated name --types of --subsets

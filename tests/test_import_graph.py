@@ -1,10 +1,11 @@
 """The package map has no folder cycle: no module imports from a folder that imports it back; the library never
-imports cli. Folders are the packages of oe_data/oe_bench/oe_train; a top-level module of a package is its own node
-(as /work/tools/cycles.py draws it). Imports inside functions count too: a late import is still a dependency."""
+imports cli. Folders are the packages of oe_data/oe_bench/oe_train; a top-level module of a package is its own node.
+Imports inside functions count too: a late import is still a dependency."""
 
 from __future__ import annotations
 
 import ast
+import functools
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -33,8 +34,9 @@ def imported(tree: ast.AST) -> set[str]:
     return names
 
 
+@functools.cache
 def edges() -> dict[str, dict[str, str]]:
-    """node -> {imported node: the first module (path) that imports it}."""
+    """node -> {imported node: the first module (path) that imports it}; parsed once for both tests (not to mutate)."""
     out: dict[str, dict[str, str]] = {}
     for package in LIBRARY:
         for path in sorted((ROOT / package).rglob("*.py")):
