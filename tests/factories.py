@@ -1,10 +1,14 @@
-"""Tiny CALVIN-format splits written on the fly, for tests that corrupt or tweak a source."""
+"""Tiny CALVIN-format splits written on the fly, for tests that corrupt or tweak a source; the overfit run's config."""
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from oe_train.config import TrainConfig  # imported when called: oe_train brings torch
 
 TASKS = ("open_drawer", "move_slider_left", "turn_on_led", "lift_red_block_table")
 TEXTS = ("pull the handle to open the drawer", "push the sliding door to the left side",
@@ -52,6 +56,15 @@ def make_split(root: Path, episodes=((0, 99), (100, 219)), window: int = 40, ste
            "language": {"ann": anns, "task": tasks, "emb": np.zeros((len(indx), 1, 384), np.float32)}}
     np.save(root / "lang_annotations" / "auto_lang_ann.npy", ann, allow_pickle=True)
     return root
+
+
+def overfit_config(shards, out, **kw) -> TrainConfig:
+    """A TrainConfig that overfits the tiny model on `overfit` items (one) of `shards`, writing the run to `out`;
+    the subsets, max_steps and any other field come in `kw` (which may override these)."""
+    from oe_train.config import TrainConfig
+
+    base = dict(overfit=1, batch_size=2, lr=3e-3, warmup_steps=5, num_workers=0, log_every=50, save_every=1000)
+    return TrainConfig(shards=str(shards), out=str(out), **{**base, **kw})
 
 
 def save_tiny_detectors(tmp_path_factory) -> dict:

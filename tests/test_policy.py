@@ -12,9 +12,9 @@ import pytest
 
 from oe_data.errors import ConfigError
 from oe_train import OEVLAPolicy, checkpoint
-from oe_train.config import TrainConfig
 from oe_train.data import ShardExamples
 from oe_train.loop import train
+from tests.factories import overfit_config
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -29,9 +29,7 @@ def run(shards, tmp_path_factory):
     """The tiny model overfitted on one VOS (or lang) item: the policy must give its actions back."""
     subset = "vos" if "vos" in json.loads((shards / "training" / "manifest.json").read_text())["counts"]["samples"] else "lang"
     out = tmp_path_factory.mktemp("policy") / "run"
-    cfg = TrainConfig(shards=str(shards / "training"), out=str(out), subsets=f"{subset}=1", overfit=1, max_steps=100,
-                      batch_size=2, lr=3e-3, warmup_steps=5, num_workers=0, log_every=50, save_every=1000)
-    train(cfg)
+    train(overfit_config(shards / "training", out, subsets=f"{subset}=1", max_steps=100))
     return out, subset
 
 

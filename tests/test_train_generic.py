@@ -11,6 +11,7 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 import numpy as np
 import pytest
 
+from tests.factories import overfit_config
 from tests.generic_shards import convert_fixture, declare_action
 from oe_data.errors import ConfigError
 from oe_train import OEVLAPolicy, checkpoint
@@ -31,9 +32,7 @@ def generic(tmp_path_factory):
 
 
 def cfg(shards, out, **kw) -> TrainConfig:
-    base = dict(shards=str(shards), out=str(out), cameras="rgb_gripper", subsets="lang=1", overfit=1, max_steps=100,
-                batch_size=2, lr=3e-3, warmup_steps=5, num_workers=0, log_every=50, save_every=1000)
-    return TrainConfig(**{**base, **kw})
+    return overfit_config(shards, out, **{"cameras": "rgb_gripper", "subsets": "lang=1", "max_steps": 100, **kw})
 
 
 @pytest.fixture(scope="module")
@@ -46,12 +45,13 @@ def run(generic, tmp_path_factory):
 
 
 def first_item(shards, policy: OEVLAPolicy):
-    """Item 0 of lang (what overfit=1 trains on): raw observation, instruction and the example built from it."""
+    """Item 0 of lang (what overfit=1 trains on): raw observation, instruction, the example built from it, its frame
+    and the shard set it is read from."""
     examples = ShardExamples(shards, ["lang"], policy.action_tokenizer, policy.options)
     row, t = examples.locate("lang", 0)
     frame = examples.ds.frame(t)
     instruction = [seg.text for seg in examples.ds.sample("lang", row).instruction]
-    return {"rgb_gripper": frame.rgb_gripper}, instruction, examples.example("lang", 0), t
+    return {"rgb_gripper": frame.rgb_gripper}, instruction, examples.example("lang", 0), t, examples.ds
 
 
 def test_the_checkpoint_records_the_action_vector_its_range_and_the_cameras(run, generic):
@@ -68,9 +68,9 @@ def test_the_checkpoint_records_the_action_vector_its_range_and_the_cameras(run,
 
 def test_act_gives_the_learnt_chunk_in_the_datasets_units(run, generic):
     policy = OEVLAPolicy.load(run)
-    obs, instruction, example, t = first_item(generic, policy)
+    obs, instruction, example, t, ds = first_item(generic, policy)
     # The target is robot_obs of frames t..t+4, as stored.
-    np.testing.assert_array_equal(example.meta["actions"], policy_ds(generic).vectors("robot_obs", t, t + 4))
+    np.testing.assert_array_equal(example.meta["actions"], ds.vectors("robot_obs", t, t + 4))
     tokens = policy.act_tokens(obs, instruction)
     real = example.meta["action_mask"]
     np.testing.assert_array_equal(tokens[real], policy.action_tokenizer.encode(example.meta["actions"])[real])
@@ -81,12 +81,6 @@ def test_act_gives_the_learnt_chunk_in_the_datasets_units(run, generic):
     err = np.abs(actions - example.meta["actions"])[real]
     assert (err[:, :14] <= half_bin[:14] + 1e-9).all()
     np.testing.assert_array_equal(actions[real, 14], example.meta["actions"][real, 14])  # exactly ±1
-
-
-def policy_ds(shards):
-    import oe_data.shards
-
-    return oe_data.shards.open(shards)
 
 
 def test_the_observation_must_hold_the_trained_camera(run):

@@ -18,9 +18,9 @@ from oe_data.convert import convert  # noqa: E402
 from oe_data.sources.lerobot import LeRobotSource  # noqa: E402
 from oe_train import OEVLAPolicy, checkpoint  # noqa: E402
 from oe_train.action_tokenizer import N_BINS  # noqa: E402
-from oe_train.config import TrainConfig  # noqa: E402
 from oe_train.data import ShardExamples  # noqa: E402
 from oe_train.loop import train  # noqa: E402
+from tests.factories import overfit_config  # noqa: E402
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 WRITTEN = LEROBOT_WRITTEN / "video"
@@ -38,8 +38,7 @@ def shards(tmp_path_factory) -> Path:
 def run(shards, tmp_path_factory) -> Path:
     """The tiny model overfitted on one lang item, with every camera of the dataset (the default)."""
     out = tmp_path_factory.mktemp("lerobot-run") / "run"
-    result = train(TrainConfig(shards=str(shards), out=str(out), subsets="lang=1", overfit=1, max_steps=60,
-                               batch_size=2, lr=3e-3, warmup_steps=5, num_workers=0, log_every=50, save_every=1000))
+    result = train(overfit_config(shards, out, subsets="lang=1", max_steps=60))
     assert np.mean(result.losses[-5:]) < 0.1 * np.mean(result.losses[:5])
     return out
 
