@@ -116,6 +116,25 @@ def fixture_shards(tmp_path_factory) -> Path:
     return root
 
 
+@pytest.fixture(scope="session")
+def tiny_detector_dirs(tmp_path_factory) -> dict[str, Path]:
+    """name -> folder of every open-vocabulary detector's tiny random model (OWLv2, Grounding DINO; seed 0), saved
+    once per session with save_pretrained, as a user's local model folders. Tests only read them."""
+    import importlib
+
+    from oe_data.detect.registry import DETECTORS, OPEN_VOCABULARY
+
+    dirs = {}
+    for name in OPEN_VOCABULARY:
+        module = importlib.import_module(DETECTORS[name].split(":")[0])
+        path = tmp_path_factory.mktemp(name)
+        model, processor = module.tiny_parts(seed=0)
+        model.save_pretrained(path)
+        processor.save_pretrained(path)
+        dirs[name] = path
+    return dirs
+
+
 @pytest.fixture(scope="module")
 def one_torch_thread():
     """Tiny matrices: one torch thread is faster, immune to other jobs on a shared CPU and fixes the reduction order."""

@@ -65,17 +65,3 @@ def overfit_config(shards, out, **kw) -> TrainConfig:
 
     base = dict(overfit=1, batch_size=2, lr=3e-3, warmup_steps=5, num_workers=0, log_every=50, save_every=1000)
     return TrainConfig(shards=str(shards), out=str(out), **{**base, **kw})
-
-
-def save_tiny_detectors(tmp_path_factory) -> dict:
-    """Tiny random OWLv2 and Grounding DINO saved with save_pretrained, as a user's local model folders."""
-    from oe_data.detect import grounding_dino, owlv2
-
-    dirs = {}
-    for name, module in (("owlv2", owlv2), ("grounding-dino", grounding_dino)):
-        path = tmp_path_factory.mktemp(name)
-        model, processor = module.tiny_parts(seed=0)
-        model.save_pretrained(path)
-        processor.save_pretrained(path)
-        dirs[name] = path
-    return dirs

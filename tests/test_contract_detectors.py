@@ -33,23 +33,13 @@ def frames():
 
 
 @pytest.fixture(scope="module")
-def build(tmp_path_factory):
+def build(tiny_detector_dirs):
     """name -> a function building a fresh detector of that name (tiny saved models for the open-vocabulary ones)."""
-    import importlib
-
-    models = {}
-    for name in OPEN_VOCABULARY:
-        module = importlib.import_module(DETECTORS[name].split(":")[0])
-        path = tmp_path_factory.mktemp(name)
-        model, processor = module.tiny_parts(seed=0)
-        model.save_pretrained(path)
-        processor.save_pretrained(path)
-        models[name] = str(path)
 
     def make(name: str):
         if name not in OPEN_VOCABULARY:
             return make_detector(name)
-        det = make_detector(name, models[name], device="cpu")
+        det = make_detector(name, str(tiny_detector_dirs[name]), device="cpu")
         det.threshold = 0.0  # a random model's scores mean nothing: keep every best box, so there is a box to check
         return det
 

@@ -19,15 +19,8 @@ from oe_data.objects.bank import build_crops
 from oe_data.objects.filters import PoolConfig
 from oe_data.sources.calvin import scene as calvin_scene
 from oe_data.sources.calvin import CalvinSplit
-from tests.factories import save_tiny_detectors
 
 OBJECTS = ["red_block", "drawer", "led", "slider"]
-
-
-@pytest.fixture(scope="module")
-def tiny_dirs(tmp_path_factory):
-    """Tiny random OWLv2 and Grounding DINO saved with save_pretrained, as a user's local model folders."""
-    return save_tiny_detectors(tmp_path_factory)
 
 
 @pytest.fixture(scope="module")
@@ -89,8 +82,8 @@ def check_structure(results, n_images: int, objects: list[str]) -> None:
 
 
 @pytest.mark.parametrize("name", OPEN_VOCABULARY)
-def test_tiny_open_vocabulary_detector(name, tiny_dirs, frames):
-    det = make_detector(name, str(tiny_dirs[name]), device="cpu")
+def test_tiny_open_vocabulary_detector(name, tiny_detector_dirs, frames):
+    det = make_detector(name, str(tiny_detector_dirs[name]), device="cpu")
     assert det.name == name and det.device == "cpu"
     det.threshold = 0.0  # a random model's scores are meaningless: keep every best box
     images = [im for im, _ in frames]
@@ -158,10 +151,10 @@ def test_cross_check_flags_low_iou_boxes(calvin_root):
         assert c.detector == "owlv2"
 
 
-def test_tiny_owlv2_bank_structure(calvin_root, tiny_dirs):
+def test_tiny_owlv2_bank_structure(calvin_root, tiny_detector_dirs):
     """The whole bank path with a real (tiny) OWLv2: every kept crop is cross-checked (ok or flagged)."""
     split = CalvinSplit(calvin_root / "training")
-    det = make_detector("owlv2", str(tiny_dirs["owlv2"]), device="cpu")
+    det = make_detector("owlv2", str(tiny_detector_dirs["owlv2"]), device="cpu")
     det.threshold = 0.0
     crops, filtered = build_crops(split, ConvertConfig(subsets=("vos",), objects_per_scene=3), detector=det)
     kept = len(crops) + sum(filtered.values())

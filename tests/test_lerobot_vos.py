@@ -27,7 +27,6 @@ from oe_data.shards.files import sha256  # noqa: E402
 from oe_data.shards.reader import ShardSet  # noqa: E402
 from oe_data.sources.lerobot import LeRobotSource  # noqa: E402
 from oe_data.verify import verify  # noqa: E402
-from tests.factories import save_tiny_detectors
 
 TOP = "observation.images.top"
 # 128 px top camera: the tiny detectors' random boxes are mostly under PoolConfig.min_side at 64 px.
@@ -41,15 +40,10 @@ def dataset(tmp_path_factory) -> Path:
 
 
 @pytest.fixture(scope="module")
-def models(tmp_path_factory) -> dict[str, Path]:
-    """Tiny random Grounding DINO and OWLv2 saved with save_pretrained, as a user's local model folders."""
-    return save_tiny_detectors(tmp_path_factory)
-
-
-@pytest.fixture(scope="module")
-def dino(dataset, models, tmp_path_factory) -> Path:
+def dino(dataset, tiny_detector_dirs, tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("dino") / "shards"
-    convert(dataset, out, ConvertConfig(detector="grounding-dino", detector_model=str(models["grounding-dino"]), **VOS))
+    dino_model = str(tiny_detector_dirs["grounding-dino"])
+    convert(dataset, out, ConvertConfig(detector="grounding-dino", detector_model=dino_model, **VOS))
     return out
 
 
@@ -112,18 +106,19 @@ def test_vos_samples_show_the_bank_crops_for_the_task_phrases(dino):
     assert shown > 0
 
 
-def test_same_bank_and_samples_whatever_the_worker_count(dino, dataset, models, tmp_path):
+def test_same_bank_and_samples_whatever_the_worker_count(dino, dataset, tiny_detector_dirs, tmp_path):
     out = tmp_path / "two"
-    convert(dataset, out, ConvertConfig(detector="grounding-dino", detector_model=str(models["grounding-dino"]), **VOS),
+    dino_model = str(tiny_detector_dirs["grounding-dino"])
+    convert(dataset, out, ConvertConfig(detector="grounding-dino", detector_model=dino_model, **VOS),
             RunOptions(workers=2))
     files = sorted(p.relative_to(dino) for p in dino.rglob("*.arrow"))
     assert files and files == sorted(p.relative_to(out) for p in out.rglob("*.arrow"))
     assert all(sha256(dino / f) == sha256(out / f) for f in files)
 
 
-def test_owlv2_bank_is_built_and_judged(dataset, models, tmp_path):
+def test_owlv2_bank_is_built_and_judged(dataset, tiny_detector_dirs, tmp_path):
     out = tmp_path / "owl"
-    convert(dataset, out, ConvertConfig(detector="owlv2", detector_model=str(models["owlv2"]), **VOS))
+    convert(dataset, out, ConvertConfig(detector="owlv2", detector_model=str(tiny_detector_dirs["owlv2"]), **VOS))
     ds = ShardSet(out)
     entry = ds.manifest["shards"]["objects"][0]
     # Every box the random model returned was judged (kept or filtered with a reason); VOS falls back to the text.
