@@ -97,9 +97,8 @@ def calvin_env_installed() -> None:
 @pytest.fixture(scope="session")
 def sim_mini_shards(sim_mini, tmp_path_factory) -> Path:
     """sim_mini converted once per session with every window in every subset: a root with training/ + validation/."""
-    from oe_data.config import ConvertConfig
+    from oe_data.config import SUBSETS, ConvertConfig
     from oe_data.convert import convert
-    from oe_data.config import SUBSETS
 
     root = tmp_path_factory.mktemp("sim-mini-shards") / "shards"
     convert(sim_mini, root, ConvertConfig(fractions={s: 1.0 for s in SUBSETS}))
@@ -109,13 +108,31 @@ def sim_mini_shards(sim_mini, tmp_path_factory) -> Path:
 @pytest.fixture(scope="session")
 def fixture_shards(tmp_path_factory) -> Path:
     """The committed fixture converted once per session with every window in every subset (training/ + validation/)."""
-    from oe_data.config import ConvertConfig
+    from oe_data.config import SUBSETS, ConvertConfig
     from oe_data.convert import convert
-    from oe_data.config import SUBSETS
 
     root = tmp_path_factory.mktemp("fixture-shards") / "shards"
     convert(FIXTURE, root, ConvertConfig(fractions={s: 1.0 for s in SUBSETS}))
     return root
+
+
+@pytest.fixture(scope="session")
+def tiny_detector_dirs(tmp_path_factory) -> dict[str, Path]:
+    """name -> folder of every open-vocabulary detector's tiny random model (OWLv2, Grounding DINO; seed 0), saved
+    once per session with save_pretrained, as a user's local model folders. Tests only read them."""
+    import importlib
+
+    from oe_data.detect.registry import DETECTORS, OPEN_VOCABULARY
+
+    dirs = {}
+    for name in OPEN_VOCABULARY:
+        module = importlib.import_module(DETECTORS[name].split(":")[0])
+        path = tmp_path_factory.mktemp(name)
+        model, processor = module.tiny_parts(seed=0)
+        model.save_pretrained(path)
+        processor.save_pretrained(path)
+        dirs[name] = path
+    return dirs
 
 
 @pytest.fixture(scope="module")

@@ -1,10 +1,14 @@
-"""Tiny CALVIN-format splits written on the fly, for tests that corrupt or tweak a source."""
+"""Tiny CALVIN-format splits written on the fly, for tests that corrupt or tweak a source; the overfit run's config."""
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from oe_train.config import TrainConfig  # imported when called: oe_train brings torch
 
 TASKS = ("open_drawer", "move_slider_left", "turn_on_led", "lift_red_block_table")
 TEXTS = ("pull the handle to open the drawer", "push the sliding door to the left side",
@@ -54,15 +58,10 @@ def make_split(root: Path, episodes=((0, 99), (100, 219)), window: int = 40, ste
     return root
 
 
-def save_tiny_detectors(tmp_path_factory) -> dict:
-    """Tiny random OWLv2 and Grounding DINO saved with save_pretrained, as a user's local model folders."""
-    from oe_data.detect import grounding_dino, owlv2
+def overfit_config(shards, out, **kw) -> TrainConfig:
+    """A TrainConfig that overfits the tiny model on `overfit` items (one) of `shards`, writing the run to `out`;
+    the subsets, max_steps and any other field come in `kw` (which may override these)."""
+    from oe_train.config import TrainConfig
 
-    dirs = {}
-    for name, module in (("owlv2", owlv2), ("grounding-dino", grounding_dino)):
-        path = tmp_path_factory.mktemp(name)
-        model, processor = module.tiny_parts(seed=0)
-        model.save_pretrained(path)
-        processor.save_pretrained(path)
-        dirs[name] = path
-    return dirs
+    base = dict(overfit=1, batch_size=2, lr=3e-3, warmup_steps=5, num_workers=0, log_every=50, save_every=1000)
+    return TrainConfig(shards=str(shards), out=str(out), **{**base, **kw})
